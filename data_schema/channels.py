@@ -1,0 +1,63 @@
+"""Names and units of every recorded stream column (DESIGN.md "Session data")."""
+from __future__ import annotations
+
+__all__ = [
+    "MUSCLES",
+    "KIN_COLUMNS",
+    "KIN_UNITS",
+    "EMG_UNIT",
+    "LAW_SIGNAL_COLUMNS",
+    "MODEL_NAMES",
+    "CONDITIONS",
+]
+
+MUSCLES: tuple[str, ...] = ("FCU", "FCR", "ECU", "ECR")
+"""Surface EMG channels of Section V-A: two wrist flexors, two extensors."""
+
+MODEL_NAMES: tuple[str, ...] = ("S1", "S2", "S3", "D1", "D2", "D3")
+"""Study 1 models (Section IV-A): static maps S1-S3, dynamic Hammerstein D1-D3."""
+
+CONDITIONS: tuple[str, ...] = ("none", "static", "dynamic", "dynamic_nolpv")
+"""Study 2 control conditions (Section V-A)."""
+
+LAW_SIGNAL_COLUMNS: tuple[str, ...] = ("inv_out", "filt_out", "rho")
+"""Internal signals every control law exposes (NaN where a law has none):
+``inv_out`` output of F(z) in degrees, ``filt_out`` output of H(z, rho) in
+degrees, ``rho`` the LPV scheduling variable of Eq. 20."""
+
+KIN_COLUMNS: tuple[str, ...] = (
+    "t",
+    "seq",
+    "target_deg",
+    "theta_deg",
+    "u_kpa",
+    "p_flex_cmd_kpa",
+    "p_ext_cmd_kpa",
+    "p_flex_kpa",
+    "p_ext_kpa",
+    "torque_nm",
+    "inv_out",
+    "filt_out",
+    "rho",
+    "overrun",
+)
+"""Columns of ``kin.tsv`` in this order."""
+
+KIN_UNITS: dict[str, str] = {
+    "t": "s",
+    "seq": "1",
+    "target_deg": "deg",
+    "theta_deg": "deg",
+    "u_kpa": "kPa (signed: >0 flexor, <0 extensor)",
+    "p_flex_cmd_kpa": "kPa",
+    "p_ext_cmd_kpa": "kPa",
+    "p_flex_kpa": "kPa",
+    "p_ext_kpa": "kPa",
+    "torque_nm": "N m (>0 flexion)",
+    "inv_out": "deg",
+    "filt_out": "deg",
+    "rho": "1",
+    "overrun": "1 (1 when this tick started late by more than one period)",
+}
+
+EMG_UNIT = "mV"

@@ -1,0 +1,363 @@
+"""Pydantic models of a study protocol (YAML), Sections IV-A and V-A of the paper.
+
+Every quantity carries its unit in its field name; unknown keys are errors.
+Loading YAML with line numbers lives in :mod:`data_schema.protocol_io`.
+"""
+from __future__ import annotations
+
+__all__ = [
+    "StrictModel",
+    "OrderSpec",
+    "RigSettings",
+    "EMGSettings",
+    "ControllerSettings",
+    "InstructionBlock",
+    "RestBlock",
+    "PressureRangeBlock",
+    "CalibrationBlock",
+    "MVCBlock",
+    "FrequencySpec",
+    "FeedforwardTrackingBlock",
+    "SpeedSpec",
+    "AssistedTrackingBlock",
+    "TargetReachingBlock",
+    "Block",
+    "Protocol",
+    "BLOCK_KINDS",
+]
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from .channels import MODEL_NAMES, MUSCLES
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+PositiveInt = Annotated[int, Field(gt=0)]
+Condition = Literal["none", "static", "dynamic", "dynamic_nolpv"]
+ModelName = Literal["S1", "S2", "S3", "D1", "D2", "D3"]
+
+
+class StrictModel(BaseModel):
+    """Base of every contract: unknown keys are errors, values are validated on assignment."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+
+
+class OrderSpec(StrictModel):
+    """How a list of items (conditions, models, frequencies, speeds) is ordered.
+
+    ``mode``: ``fixed`` keeps the written order; ``shuffled`` draws a
+    pseudo-random permutation from the participant's generator;
+    ``latin_square`` counterbalances across participants with a balanced Latin
+    square row picked by the enrolment number. ``first`` items are placed
+    before (in written order) and ``last`` items after the ordered rest.
+    ``repetitions``: ``blocked`` runs all repetitions of one item in a row,
+    ``interleaved`` runs one round of every item, then the next round.
+    """
+
+    mode: Literal["fixed", "shuffled", "latin_square"] = "fixed"
+    first: list[str] = Field(default_factory=list)
+    last: list[str] = Field(default_factory=list)
+    repetitions: Literal["blocked", "interleaved"] = "blocked"
+
+    @model_validator(mode="after")
+    def _first_last_disjoint(self) -> OrderSpec:
+        both = set(self.first) & set(self.last)
+        if both:
+            raise ValueError(f"items {sorted(both)} are in both 'first' and 'last'")
+        return self
+
+
+class RigSettings(StrictModel):
+    """The rig and its loop (Section III-A: control loop 100 Hz, GUI 30 Hz)."""
+
+    driver: Literal["simulated", "serial"] = "simulated"
+    options: dict[str, Any] = Field(default_factory=dict)
+    loop_rate_hz: PositiveFloat = 100.0
+    display_rate_hz: PositiveFloat = 30.0
+    actuator: Literal["small_pouch", "large_pouch"] = "small_pouch"
+    springs: bool = False
+    hardware_max_pressure_kpa: PositiveFloat = 200.0
+    """Regulator full scale (Festo VEAB-L-26-D9: 0-2 bar)."""
+
+
+class EMGSettings(StrictModel):
+    """Surface EMG (Section V-A: Trigno Lite at 1037 Hz on FCU, FCR, ECU, ECR)."""
+
+    driver: Literal["simulated", "trigno"] = "simulated"
+    options: dict[str, Any] = Field(default_factory=dict)
+    channels: list[str] = Field(default_factory=lambda: list(MUSCLES))
+    rate_hz: PositiveFloat = 1037.0
+
+    @field_validator("channels")
+    @classmethod
+    def _known_unique(cls, value: list[str]) -> list[str]:
+        unknown = [c for c in value if c not in MUSCLES]
+        if unknown:
+            raise ValueError(f"unknown EMG channel(s) {unknown}; known: {list(MUSCLES)}")
+        if len(set(value)) != len(value):
+            raise ValueError("EMG channels are listed more than once")
+        if not value:
+            raise ValueError("at least one EMG channel is needed")
+        return value
+
+
+class ControllerSettings(StrictModel):
+    """Assistance and LPV parameters (Eq. 2, Eq. 19-20; DESIGN.md reading of 0.83)."""
+
+    alpha: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = 0.3
+    lpv_gamma: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = 0.83
+    lpv_lower_deg: NonNegFloat = 5.0
+    lpv_upper_deg: PositiveFloat = 10.0
+
+    @model_validator(mode="after")
+    def _bounds_ordered(self) -> ControllerSettings:
+        if not self.lpv_lower_deg < self.lpv_upper_deg:
+            raise ValueError(
+                f"lpv_lower_deg ({self.lpv_lower_deg}) must be below lpv_upper_deg ({self.lpv_upper_deg})"
+            )
+        return self
+
+
+class _BlockBase(StrictModel):
+    id: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9][A-Za-z0-9_-]*$")]
+    title: str = ""
+
+
+class InstructionBlock(_BlockBase):
+    """Text for the operator and participant; optionally waits for the operator."""
+
+    kind: Literal["instruction"]
+    text: Annotated[str, Field(min_length=1)]
+    wait_for_operator: bool = True
+    duration_s: NonNegFloat = 0.0
+
+
+class RestBlock(_BlockBase):
+    kind: Literal["rest"]
+    duration_s: PositiveFloat
+
+
+class PressureRangeBlock(_BlockBase):
+    """Per-user maximum operating pressures (Section III-B-1: "maximum operating
+    pressures calibrated for each user"). Pressure is ramped on each side until
+    the wrist reaches ``target_angle_deg`` or ``ceiling_kpa``."""
+
+    kind: Literal["pressure_range"]
+    ceiling_kpa: PositiveFloat = 100.0
+    ramp_rate_kpa_s: PositiveFloat = 10.0
+    target_angle_deg: PositiveFloat = 30.0
+
+
+class CalibrationBlock(_BlockBase):
+    """Calibration excitation of Section III-B: four concentric loops of 20 s
+    (major + three minor) then a 60 s logarithmic chirp up to 10 Hz (140 s)."""
+
+    kind: Literal["calibration"]
+    loops: Annotated[int, Field(ge=2, le=8)] = 4
+    loop_period_s: PositiveFloat = 20.0
+    chirp_start_hz: PositiveFloat = 0.1
+    chirp_end_hz: PositiveFloat = 10.0
+    chirp_duration_s: PositiveFloat = 60.0
+    chirp_amplitude_fraction: Annotated[float, Field(gt=0, le=1)] = 0.5
+
+    @model_validator(mode="after")
+    def _band(self) -> CalibrationBlock:
+        if not self.chirp_start_hz < self.chirp_end_hz:
+            raise ValueError("chirp_start_hz must be below chirp_end_hz")
+        return self
+
+
+class MVCBlock(_BlockBase):
+    """Maximal voluntary contractions, isometric flexion and extension (Section V-A)."""
+
+    kind: Literal["mvc"]
+    directions: list[Literal["flexion", "extension"]] = Field(
+        default_factory=lambda: ["flexion", "extension"], min_length=1
+    )
+    repetitions: PositiveInt = 3
+    duration_s: PositiveFloat = 5.0
+    rest_s: NonNegFloat = 10.0
+
+
+class FrequencySpec(StrictModel):
+    frequency_hz: PositiveFloat
+    duration_s: PositiveFloat
+
+
+class FeedforwardTrackingBlock(_BlockBase):
+    """Study 1 (Section IV-A): sinusoids of ``amplitude_deg`` driven open-loop
+    by each model's inverse; participant relaxed."""
+
+    kind: Literal["feedforward_tracking"]
+    amplitude_deg: PositiveFloat = 20.0
+    frequencies: list[FrequencySpec] = Field(min_length=1)
+    models: list[ModelName] = Field(default_factory=lambda: list(MODEL_NAMES), min_length=1)
+    trials_per_model: PositiveInt = 1
+    model_order: OrderSpec = Field(default_factory=OrderSpec)
+    frequency_order: OrderSpec = Field(default_factory=OrderSpec)
+    mix_frequencies: bool = False
+    """When true, all (frequency, model) pairs are ordered together by
+    ``model_order`` instead of frequency by frequency."""
+    rest_between_s: NonNegFloat = 0.0
+
+    @model_validator(mode="after")
+    def _check(self) -> FeedforwardTrackingBlock:
+        _no_duplicates([f.frequency_hz for f in self.frequencies], "frequencies")
+        _no_duplicates(self.models, "models")
+        _order_names(self.model_order, self.models, "model_order")
+        return self
+
+
+class SpeedSpec(StrictModel):
+    speed_dps: PositiveFloat
+    duration_s: PositiveFloat
+    extra_conditions: list[Condition] = Field(default_factory=list)
+    """Conditions run at this speed only (Section V-A: dynamic without the LPV
+    filter at 8 deg/s); they join the ordering of that speed."""
+
+
+class AssistedTrackingBlock(_BlockBase):
+    """Study 2 (Section V-A): triangular waves of ``amplitude_deg`` at each speed,
+    each condition ``trials_per_condition`` times."""
+
+    kind: Literal["assisted_tracking"]
+    amplitude_deg: PositiveFloat = 20.0
+    speeds: list[SpeedSpec] = Field(min_length=1)
+    conditions: list[Condition] = Field(min_length=1)
+    trials_per_condition: PositiveInt = 3
+    condition_order: OrderSpec = Field(default_factory=OrderSpec)
+    speed_order: OrderSpec = Field(default_factory=OrderSpec)
+    rest_between_s: NonNegFloat = 0.0
+
+    @model_validator(mode="after")
+    def _check(self) -> AssistedTrackingBlock:
+        _no_duplicates(self.conditions, "conditions")
+        _no_duplicates([s.speed_dps for s in self.speeds], "speeds")
+        every = set(self.conditions)
+        for spec in self.speeds:
+            dup = set(spec.extra_conditions) & every
+            if dup:
+                raise ValueError(
+                    f"speed {spec.speed_dps:g} deg/s lists {sorted(dup)} as extra although "
+                    "they are already in 'conditions'"
+                )
+            every |= set(spec.extra_conditions)
+        _order_names(self.condition_order, sorted(every), "condition_order")
+        return self
+
+
+class TargetReachingBlock(_BlockBase):
+    """Target reaching (Section V-A): targets advance after ``dwell_s`` within
+    ``tolerance_deg``; each target ``repeats`` times in a shuffled order."""
+
+    kind: Literal["target_reaching"]
+    targets_deg: list[float] = Field(min_length=1)
+    repeats: PositiveInt = 3
+    tolerance_deg: PositiveFloat = 2.5
+    dwell_s: PositiveFloat = 0.5
+    timeout_s: PositiveFloat = 15.0
+    """Per target: when it passes, the next target is shown and a timeout logged."""
+    target_order: OrderSpec = Field(default_factory=lambda: OrderSpec(mode="shuffled"))
+    conditions: list[Condition] = Field(default_factory=lambda: ["none", "static", "dynamic"], min_length=1)
+    trials_per_condition: PositiveInt = 3
+    condition_order: OrderSpec = Field(default_factory=OrderSpec)
+    rest_between_s: NonNegFloat = 0.0
+
+    @model_validator(mode="after")
+    def _check(self) -> TargetReachingBlock:
+        _no_duplicates(self.targets_deg, "targets_deg")
+        _no_duplicates(self.conditions, "conditions")
+        _order_names(self.condition_order, self.conditions, "condition_order")
+        if self.target_order.first or self.target_order.last:
+            raise ValueError("target_order does not take 'first' or 'last'")
+        return self
+
+
+Block = Annotated[
+    InstructionBlock
+    | RestBlock
+    | PressureRangeBlock
+    | CalibrationBlock
+    | MVCBlock
+    | FeedforwardTrackingBlock
+    | AssistedTrackingBlock
+    | TargetReachingBlock,
+    Field(discriminator="kind"),
+]
+
+BLOCK_KINDS: tuple[str, ...] = (
+    "instruction",
+    "rest",
+    "pressure_range",
+    "calibration",
+    "mvc",
+    "feedforward_tracking",
+    "assisted_tracking",
+    "target_reaching",
+)
+
+
+class Protocol(StrictModel):
+    """A whole study protocol: what runs, in which order, with which rig."""
+
+    study_id: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9][A-Za-z0-9_-]*$")]
+    version: Annotated[str, Field(min_length=1)]
+    description: str = ""
+    seed: int | None = None
+    """Optional protocol seed mixed into every participant's ordering."""
+    rig: RigSettings = Field(default_factory=RigSettings)
+    emg: EMGSettings | None = None
+    controller: ControllerSettings = Field(default_factory=ControllerSettings)
+    blocks: list[Block] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _check(self) -> Protocol:
+        seen: set[str] = set()
+        for block in self.blocks:
+            if block.id in seen:
+                raise ValueError(f"block id '{block.id}' is used more than once")
+            seen.add(block.id)
+        limit = self.rig.hardware_max_pressure_kpa
+        for block in self.blocks:
+            if isinstance(block, PressureRangeBlock) and block.ceiling_kpa > limit:
+                raise ValueError(
+                    f"block '{block.id}': ceiling_kpa {block.ceiling_kpa:g} is above the rig's "
+                    f"hardware_max_pressure_kpa {limit:g}"
+                )
+        kinds = [b.kind for b in self.blocks]
+        needs_models = {"feedforward_tracking", "assisted_tracking", "target_reaching"}
+        for i, kind in enumerate(kinds):
+            if kind in needs_models and "calibration" not in kinds[:i]:
+                if _needs_model(self.blocks[i]):
+                    raise ValueError(
+                        f"block '{self.blocks[i].id}' needs identified models but no "
+                        "calibration block comes before it"
+                    )
+        if "calibration" in kinds and "pressure_range" not in kinds[: kinds.index("calibration")]:
+            raise ValueError("a calibration block needs a pressure_range block before it")
+        return self
+
+
+def _needs_model(block: Any) -> bool:
+    if isinstance(block, FeedforwardTrackingBlock):
+        return True
+    conditions = set(getattr(block, "conditions", []))
+    for spec in getattr(block, "speeds", []):
+        conditions |= set(spec.extra_conditions)
+    return bool(conditions - {"none"})
+
+
+def _no_duplicates(values: list[Any], name: str) -> None:
+    if len(set(values)) != len(values):
+        dup = sorted({v for v in values if values.count(v) > 1}, key=str)
+        raise ValueError(f"{name} lists {dup} more than once")
+
+
+def _order_names(order: OrderSpec, allowed: list[str], name: str) -> None:
+    unknown = [x for x in order.first + order.last if x not in allowed]
+    if unknown:
+        raise ValueError(f"{name} names {unknown}, which the block does not run (runs {list(allowed)})")
+

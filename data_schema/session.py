@@ -1,0 +1,179 @@
+"""Contracts of a session folder: the trial plan, the manifest and the trial sidecar.
+
+Layout (DESIGN.md "Session data")::
+
+    <data>/<study>/sub-<id>/ses-<YYYYMMDDTHHMMSS>[sim]/
+        session.json  protocol.yaml  events.tsv  models/  trials/<nnn>_<block>_<condition>_<param>/
+"""
+from __future__ import annotations
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "TrialStatus",
+    "SessionStatus",
+    "PlannedTrial",
+    "TrialRecord",
+    "Segment",
+    "LoopTiming",
+    "TrialSidecar",
+    "SessionManifest",
+    "trial_folder_name",
+    "parameter_label",
+]
+
+from typing import Any, Literal
+
+from pydantic import Field
+
+from .protocol import StrictModel
+
+SCHEMA_VERSION = 1
+
+TrialStatus = Literal["planned", "running", "complete", "aborted"]
+SessionStatus = Literal["planned", "running", "complete", "aborted"]
+
+
+def parameter_label(value: float | None, unit: str | None) -> str | None:
+    """Label of a trial parameter as used in folder names and analysis.
+
+    ``(0.1, "hz") -> "0.1Hz"``, ``(8, "dps") -> "8dps"``; analysis builds the
+    trajectory names ``sine_0.1Hz`` / ``triangle_8dps`` from the same labels.
+    """
+    if value is None or unit is None:
+        return None
+    if unit == "hz":
+        return f"{value:.1f}Hz"
+    if unit == "dps":
+        return f"{value:g}dps"
+    raise ValueError(f"unknown parameter unit {unit!r}")
+
+
+def trial_folder_name(index: int, block_id: str, condition: str | None, param: str | None) -> str:
+    """``<nnn>_<block>_<condition>_<param>`` with absent parts left out."""
+    parts = [f"{index:03d}", block_id]
+    if condition:
+        parts.append(condition)
+    if param:
+        parts.append(param)
+    return "_".join(parts)
+
+
+class PlannedTrial(StrictModel):
+    """One entry of a participant's plan; the plan is the ordered list of these.
+
+    ``condition`` is the control condition (study 2), the model name (study 1),
+    the MVC direction or None. ``parameter_value``/``parameter_unit`` give the
+    sinusoid frequency (``hz``) or the triangle speed (``dps``). ``details``
+    carries block-specific settings the executor needs (amplitude, the
+    reaching target sequence, ...), all with units in their keys.
+    """
+
+    index: int = Field(ge=1)
+    block_id: str
+    kind: str
+    condition: str | None = None
+    parameter_value: float | None = None
+    parameter_unit: Literal["hz", "dps"] | None = None
+    repetition: int = Field(ge=1, default=1)
+    planned_duration_s: float = Field(ge=0)
+    details: dict[str, Any] = Field(default_factory=dict)
+
+    @property
+    def parameter(self) -> str | None:
+        return parameter_label(self.parameter_value, self.parameter_unit)
+
+    @property
+    def folder_stem(self) -> str:
+        return trial_folder_name(self.index, self.block_id, self.condition, self.parameter)
+
+
+class TrialRecord(PlannedTrial):
+    """A plan entry as the manifest tracks it while the session runs.
+
+    ``folder`` is relative to the session folder (``trials/003_...``);
+    ``attempts`` lists folders of earlier aborted attempts, kept untouched.
+    ``files`` maps each finished file name to its sha256.
+    """
+
+    status: TrialStatus = "planned"
+    folder: str | None = None
+    attempts: list[str] = Field(default_factory=list)
+    files: dict[str, str] = Field(default_factory=dict)
+    end_reason: str | None = None
+
+
+class Segment(StrictModel):
+    """A named time span of a calibration trial (``loop1``..``loop4``, ``chirp``)."""
+
+    name: str
+    t_start_s: float
+    t_end_s: float
+
+
+class LoopTiming(StrictModel):
+    """Timing of the fixed-rate loop over one trial."""
+
+    ticks: int = 0
+    period_mean_s: float | None = None
+    period_std_s: float | None = None
+    lateness_p50_s: float | None = None
+    lateness_p99_s: float | None = None
+    lateness_max_s: float | None = None
+    overruns: int = 0
+
+
+class TrialSidecar(StrictModel):
+    """``trial.json``: what ran, when, how it ended, counts and units."""
+
+    schema_version: int = SCHEMA_VERSION
+    trial: PlannedTrial
+    status: Literal["running", "complete", "aborted"]
+    simulated: bool
+    started_at: str
+    """ISO 8601 wall-clock time of the first tick."""
+    ended_at: str | None = None
+    end_reason: str | None = None
+    duration_s: float | None = None
+    loop_rate_hz: float
+    emg_rate_hz: float | None = None
+    samples_kin: int = 0
+    samples_emg: int = 0
+    loop_timing: LoopTiming = Field(default_factory=LoopTiming)
+    controller: dict[str, Any] = Field(default_factory=dict)
+    """alpha, lpv_gamma, lpv bounds, law name, model file sha256, stability margin."""
+    reference: dict[str, Any] = Field(default_factory=dict)
+    """The reference trajectory: ``kind`` (sine|triangle|targets|none) and its parameters."""
+    segments: list[Segment] = Field(default_factory=list)
+    results: dict[str, Any] = Field(default_factory=dict)
+    """Block-specific outcomes: per-target finish times, MVC values, pressure range."""
+    units: dict[str, str] = Field(default_factory=dict)
+
+
+class SessionManifest(StrictModel):
+    """``session.json``; replaced atomically whenever it changes."""
+
+    schema_version: int = SCHEMA_VERSION
+    study_id: str
+    protocol_version: str
+    participant_id: str
+    session_id: str
+    """Folder name, ``ses-YYYYMMDDTHHMMSS`` plus ``sim`` for dry runs."""
+    created_at: str
+    simulated: bool
+    status: SessionStatus = "planned"
+    protocol_sha256: str
+    software_version: str
+    git_revision: str | None = None
+    seed: int
+    enrolment: int | None = None
+    rig: dict[str, Any] = Field(default_factory=dict)
+    emg: dict[str, Any] | None = None
+    controller: dict[str, Any] = Field(default_factory=dict)
+    user_pressure_range_kpa: dict[str, float] | None = None
+    """Per-user limits found by the pressure_range block: ``{"flex": .., "ext": ..}``."""
+    mvc_mv: dict[str, float] | None = None
+    """Per-muscle MVC (mV, RMS envelope peak) from the MVC block."""
+    models_file: str | None = None
+    models_sha256: str | None = None
+    trials: list[TrialRecord] = Field(default_factory=list)
+    resumes: int = 0

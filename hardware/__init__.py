@@ -1,0 +1,29 @@
+"""The world: rig and EMG interfaces and their backends (simulated, serial, Trigno)."""
+from .base import EMGSource, Rig, emg_backends, make_emg, make_rig, register_emg, register_rig, rig_backends
+from .errors import (
+    EMGError,
+    HardwareError,
+    RigCommandError,
+    RigFaultError,
+    RigNotOpenError,
+    RigTimeoutError,
+    UnknownBackendError,
+)
+
+__all__ = [
+    "EMGError",
+    "EMGSource",
+    "HardwareError",
+    "Rig",
+    "RigCommandError",
+    "RigFaultError",
+    "RigNotOpenError",
+    "RigTimeoutError",
+    "UnknownBackendError",
+    "emg_backends",
+    "make_emg",
+    "make_rig",
+    "register_emg",
+    "register_rig",
+    "rig_backends",
+]

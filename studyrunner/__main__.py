@@ -1,0 +1,5 @@
+import sys
+
+from studyrunner.cli.main import main
+
+sys.exit(main())

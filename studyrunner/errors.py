@@ -1,0 +1,32 @@
+"""Error tree of the studyrunner package."""
+from __future__ import annotations
+
+__all__ = ["StudyRunnerError", "PlanError", "SessionStoreError", "SessionExistsError", "TrialAborted", "SafetyError"]
+
+
+class StudyRunnerError(RuntimeError):
+    """Root of all studyrunner errors."""
+
+
+class PlanError(StudyRunnerError, ValueError):
+    """A protocol cannot be expanded into a plan for this participant."""
+
+
+class SessionStoreError(StudyRunnerError, OSError):
+    """A session folder cannot be created, read or updated."""
+
+
+class SessionExistsError(SessionStoreError, FileExistsError):
+    """Refused to overwrite an existing session folder."""
+
+
+class SafetyError(StudyRunnerError):
+    """A safety limit tripped (non-finite command, sensor fault, stale sample); the rig was vented."""
+
+
+class TrialAborted(StudyRunnerError):
+    """A trial ended early (operator abort, Ctrl-C, fault); its data is kept."""
+
+    def __init__(self, reason: str):
+        self.reason = reason
+        super().__init__(reason)
