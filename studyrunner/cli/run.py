@@ -1,0 +1,34 @@
+"""``studyrunner run``: create a session folder and run the protocol's plan for one participant."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from studyrunner.session import RunOptions, start_session
+
+from ._console import OperatorConsole
+from ._options import add_data_option, add_display_options, report_outcome
+
+NAME = "run"
+HELP = "run a protocol for one participant (on the rig, or --dry-run on a simulated participant)"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("protocol", type=Path, metavar="PROTOCOL", help="YAML protocol file")
+    parser.add_argument("--participant", required=True, metavar="ID", help="participant id, e.g. P01")
+    parser.add_argument("--enrolment", type=int, default=None, metavar="N",
+                        help="enrolment number for Latin-square counterbalancing (default: digits of the id)")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="use the simulated rig and participant (drawn from the population by the id)")
+    add_data_option(parser)
+    add_display_options(parser)
+
+
+def run(args) -> int:
+    console = OperatorConsole(assume_yes=args.yes)
+    try:
+        options = RunOptions(data_dir=args.data, dry_run=args.dry_run, realtime=args.realtime,
+                             display=not args.no_display, observer=console)
+        outcome = start_session(args.protocol, args.participant, options, enrolment=args.enrolment)
+    finally:
+        console.close()
+    return report_outcome(outcome, console)

@@ -1,0 +1,381 @@
+"""Run (or resume) a whole session: every planned trial in order, on the rig or the simulator.
+
+Sections III-B (pressure range, calibration, identification), IV-A (study 1
+feedforward trials), V-A (MVC, assisted tracking, target reaching). The
+plan is fixed when the session is created; a resumed session continues at
+the first trial that is not complete and never reorders anything.
+"""
+from __future__ import annotations
+
+__all__ = ["RunOptions", "SessionOutcome", "start_session", "resume_session"]
+
+import hashlib
+import json
+import os
+import shlex
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from controller.errors import IdentificationError
+from controller.excitation import calibration_excitation
+from controller.hammerstein import load_models
+from controller.identify import identify
+from controller.laws import make_law
+from controller.stability import stability_margin
+from data_schema.model_file import ModelFile
+from data_schema.protocol import Protocol
+from data_schema.protocol_io import load_protocol
+from data_schema.rig import ParticipantTask
+from data_schema.session import TrialRecord
+from hardware.base import make_emg, make_rig
+
+from . import __version__
+from .clock import RealClock, SimClock
+from .display import open_display
+from .errors import StudyRunnerError, TrialAborted
+from .mvc import mvc_peak_mv
+from .observer import RunObserver
+from .planner import plan_session
+from .safety import PressureLimiter
+from .steps import ExcitationStep, IdleStep, MVCStep, PressureRangeStep, ReachingStep, TrackingStep
+from .store import SessionStore
+from .trajectories import TargetSequence, sine_deg, triangle_deg, triangle_period_s
+from .trial import TrialRunner
+
+MODELS_FILE = "models/models.json"
+
+
+@dataclass
+class RunOptions:
+    """How to run: where data goes, which backend, what the operator sees."""
+
+    data_dir: Path = Path("data")
+    dry_run: bool = False
+    realtime: bool = False
+    display: bool = True
+    observer: RunObserver = field(default_factory=RunObserver)
+    population_seed: int = 0
+    """Seed of the simulated population (dry runs): the participant id picks the person."""
+
+
+@dataclass
+class SessionOutcome:
+    path: Path
+    status: str
+    reason: str | None = None
+    resume_command: str | None = None
+    trials_complete: int = 0
+    trials_total: int = 0
+
+
+def start_session(protocol_path: str | Path, participant_id: str, options: RunOptions, *,
+                  enrolment: int | None = None) -> SessionOutcome:
+    """Create the session folder for ``participant_id`` and run every planned trial."""
+    loaded = load_protocol(protocol_path)
+    protocol = loaded.protocol
+    plan = plan_session(protocol, participant_id, enrolment=enrolment, protocol_sha256=loaded.sha256)
+    simulated = options.dry_run or protocol.rig.driver == "simulated"
+    store = SessionStore.create(
+        Path(options.data_dir), protocol_bytes=loaded.raw_bytes, protocol=protocol, plan=plan.trials,
+        participant_id=participant_id, seed=plan.seed, simulated=simulated, enrolment=plan.enrolment,
+        software_version=__version__, git_revision=_git_revision(),
+    )
+    rig_info = protocol.rig.model_dump(mode="json")
+    if simulated:
+        rig_info["driver"] = "simulated"
+        rig_info["simulation"] = {"participant_id": participant_id, "population_seed": options.population_seed}
+    store.update(rig=rig_info, emg=protocol.emg.model_dump(mode="json") if protocol.emg else None,
+                 controller=protocol.controller.model_dump(mode="json"))
+    options.observer.message(
+        f"Session {store.path} ({'SIMULATED' if simulated else 'rig'}): {len(plan.trials)} trials, "
+        f"planned {plan.total_duration_s / 60:.1f} min, seed {plan.seed}"
+    )
+    return _SessionExecution(store, protocol, options).run()
+
+
+def resume_session(session_dir: str | Path, options: RunOptions) -> SessionOutcome:
+    """Continue a stopped session at its first trial that is not complete, on the same backend."""
+    store = SessionStore.open(Path(session_dir))
+    pending = store.prepare_resume()
+    if pending is None:
+        store.finish_session("complete")
+        return _SessionExecution(store, store.protocol, options).outcome("complete")
+    sim = (store.manifest.rig or {}).get("simulation", {})
+    options.population_seed = int(sim.get("population_seed", options.population_seed))
+    options.observer.message(f"Resuming {store.path} at trial {pending.index} ({pending.folder_stem})")
+    return _SessionExecution(store, store.protocol, options).run()
+
+
+def _git_revision() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                             capture_output=True, text=True, timeout=5, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+class _SessionExecution:
+    def __init__(self, store: SessionStore, protocol: Protocol, options: RunOptions):
+        self.store = store
+        self.protocol = protocol
+        self.options = options
+        self.observer = options.observer
+        self.manifest = store.manifest
+        self.simulated = self.manifest.simulated
+        self.blocks = {b.id: b for b in protocol.blocks}
+        self.models = None
+        self.models_sha256 = self.manifest.models_sha256
+        if self.manifest.models_file:
+            self._load_models()
+
+    # -- lifecycle ---------------------------------------------------------
+    def run(self) -> SessionOutcome:
+        rig_settings = self.protocol.rig
+        clock = RealClock() if (self.options.realtime or not self.simulated) else SimClock()
+        rig, emg = self._open_backend(clock)
+        display = open_display(self.options.display, rig_settings.display_rate_hz)
+        if getattr(display, "reason", None) and self.options.display:
+            self.observer.message(display.reason)
+        total_s = sum(t.planned_duration_s for t in self.manifest.trials)
+        self.runner = TrialRunner(
+            store=self.store, rig=rig, emg=emg, clock=clock, rate_hz=rig_settings.loop_rate_hz,
+            display=display, observer=self.observer, simulated=self.simulated,
+            n_trials=len(self.manifest.trials), session_total_s=total_s,
+        )
+        self.runner.session_done_s = sum(t.planned_duration_s for t in self.manifest.trials
+                                         if t.status == "complete")
+        self.clock = clock
+        self.store.update(status="running")
+        try:
+            with rig:
+                while (record := self.store.next_pending()) is not None:
+                    self._execute(record)
+        except TrialAborted as stop:
+            self.store.finish_session("aborted")
+            return self.outcome("aborted", stop.reason)
+        finally:
+            display.close()
+        self.store.finish_session("complete")
+        return self.outcome("complete")
+
+    def outcome(self, status: str, reason: str | None = None) -> SessionOutcome:
+        trials = self.store.manifest.trials
+        command = None
+        if status != "complete":
+            flags = " --yes --no-display" if self.simulated else ""
+            command = f"studyrunner resume {shlex.quote(str(self.store.path))}{flags}"
+        return SessionOutcome(path=self.store.path, status=status, reason=reason, resume_command=command,
+                              trials_complete=sum(t.status == "complete" for t in trials),
+                              trials_total=len(trials))
+
+    def _open_backend(self, clock):
+        rig_settings, emg_settings = self.protocol.rig, self.protocol.emg
+        if self.simulated:
+            rig = make_rig(
+                "simulated", participant_id=self.manifest.participant_id,
+                seed=self.options.population_seed, actuator=rig_settings.actuator,
+                springs=rig_settings.springs, hardware_max_pressure_kpa=rig_settings.hardware_max_pressure_kpa,
+                time_source=clock.now,
+                emg_channels=list(emg_settings.channels) if emg_settings else None,
+                emg_rate_hz=emg_settings.rate_hz if emg_settings else 1037.0,
+            )
+            emg = make_emg("simulated", rig=rig, channels=list(emg_settings.channels),
+                           rate_hz=emg_settings.rate_hz) if emg_settings else None
+        else:
+            rig = make_rig(rig_settings.driver, hardware_max_pressure_kpa=rig_settings.hardware_max_pressure_kpa,
+                           **rig_settings.options)
+            emg = make_emg(emg_settings.driver, channels=list(emg_settings.channels),
+                           rate_hz=emg_settings.rate_hz, **emg_settings.options) if emg_settings else None
+        return rig, emg
+
+    def _confirm(self, prompt: str) -> bool:
+        """Operator prompts; a dry run needs no keyboard and answers yes."""
+        return True if self.simulated else self.observer.confirm(prompt)
+
+    # -- one trial -----------------------------------------------------------
+    def _execute(self, record: TrialRecord) -> None:
+        block = self.blocks[record.block_id]
+        handler = getattr(self, "_run_" + record.kind)
+        handler(record, block)
+        rest_s = getattr(block, "rest_between_s", 0.0) or record.details.get("rest_after_s", 0.0)
+        if rest_s:
+            self.clock.sleep_until(self.clock.now() + rest_s)
+
+    def _limiter(self, *, zero: bool = False) -> PressureLimiter:
+        hw = self.protocol.rig.hardware_max_pressure_kpa
+        if zero:
+            return PressureLimiter(0.0, 0.0, hw)
+        rng = self.store.manifest.user_pressure_range_kpa
+        if not rng:
+            raise StudyRunnerError("no per-user pressure range: a pressure_range block must run first")
+        return PressureLimiter(rng["flex"], rng["ext"], hw)
+
+    def _u_range(self) -> tuple[float, float]:
+        rng = self.store.manifest.user_pressure_range_kpa
+        return (-rng["ext"], rng["flex"])
+
+    def _abort_record(self, record: TrialRecord, reason: str) -> None:
+        for rec in self.store.manifest.trials:
+            if rec.index == record.index:
+                rec.status = "aborted"
+                rec.end_reason = reason
+        self.store.save_manifest()
+        self.store.log_event("trial_aborted", reason, trial_index=record.index)
+        raise TrialAborted(reason)
+
+    def _run_instruction(self, record: TrialRecord, block) -> None:
+        self.observer.instruction(block.text)
+        if block.wait_for_operator and not self._confirm("Continue with the next trial?"):
+            self.store.log_event("operator_stop", "operator declined to continue", trial_index=record.index)
+            raise TrialAborted("operator stopped the session at an instruction")
+        self.runner.run(record, IdleStep(block.duration_s, ParticipantTask.REST), self._limiter(zero=True))
+
+    def _run_rest(self, record: TrialRecord, block) -> None:
+        self.runner.run(record, IdleStep(block.duration_s, ParticipantTask.REST), self._limiter(zero=True))
+
+    def _run_pressure_range(self, record: TrialRecord, block) -> None:
+        step = PressureRangeStep(block.ceiling_kpa, block.ramp_rate_kpa_s, block.target_angle_deg)
+        hw = self.protocol.rig.hardware_max_pressure_kpa
+        outcome = self.runner.run(record, step, PressureLimiter(block.ceiling_kpa, block.ceiling_kpa, hw))
+        res = outcome.sidecar.results
+        if res.get("max_flex_kpa") is None or res.get("max_ext_kpa") is None:
+            self._abort_record(record, "pressure range search did not finish on both sides")
+        found = {"flex": float(res["max_flex_kpa"]), "ext": float(res["max_ext_kpa"])}
+        text = (f"per-user maximum pressures: flexor {found['flex']:.1f} kPa "
+                f"({res['stopped_by']['flex']}), extensor {found['ext']:.1f} kPa ({res['stopped_by']['ext']})")
+        self.observer.message(text)
+        if not self._confirm(f"Use {text}?"):
+            self._abort_record(record, "operator rejected the pressure range")
+        self.store.update(user_pressure_range_kpa=found)
+        self.store.log_event("pressure_range", text, trial_index=record.index, **found)
+
+    def _run_calibration(self, record: TrialRecord, block) -> None:
+        rng = self.store.manifest.user_pressure_range_kpa
+        if not rng:
+            raise StudyRunnerError("no per-user pressure range: a pressure_range block must run first")
+        exc = calibration_excitation(
+            rng["flex"], rng["ext"], 1.0 / self.protocol.rig.loop_rate_hz, loops=block.loops,
+            loop_period_s=block.loop_period_s, chirp_start_hz=block.chirp_start_hz,
+            chirp_end_hz=block.chirp_end_hz, chirp_duration_s=block.chirp_duration_s,
+            chirp_amplitude_fraction=block.chirp_amplitude_fraction,
+        )
+        reference = {"kind": "calibration", "loops": block.loops, "loop_period_s": block.loop_period_s,
+                     "chirp_start_hz": block.chirp_start_hz, "chirp_end_hz": block.chirp_end_hz,
+                     "chirp_duration_s": block.chirp_duration_s}
+        step = ExcitationStep(exc.duration_s, exc.u_at, reference)
+        outcome = self.runner.run(record, step, self._limiter(), segments=exc.segments, keep_signals=True)
+        try:
+            result = identify(outcome.t_s, outcome.u_kpa, outcome.theta_deg, exc.segments)
+        except IdentificationError as error:
+            self.observer.message(f"identification failed: {error}")
+            self._abort_record(record, f"identification failed: {error} (recording kept in {outcome.record.folder})")
+        model_file = result.to_model_file(outcome.record.files.get("kin.tsv", ""))
+        path = self.store.path / MODELS_FILE
+        path.parent.mkdir(exist_ok=True)
+        payload = model_file.model_dump_json(indent=2).encode()
+        _atomic_write(path, payload)
+        plots = result.plot(self.store.models_dir)
+        self.models_sha256 = hashlib.sha256(payload).hexdigest()
+        self.store.update(models_file=MODELS_FILE, models_sha256=self.models_sha256)
+        self.models = result.models
+        self.observer.message("identified models:\n" + result.fit_table().to_string(index=False))
+        self.store.log_event("models_identified", f"{len(result.models)} models, {len(plots)} plots",
+                             trial_index=record.index)
+
+    def _run_mvc(self, record: TrialRecord, block) -> None:
+        emg_settings = self.protocol.emg
+        step = MVCStep(block.duration_s, record.condition or "flexion")
+        if emg_settings is None:
+            self.runner.run(record, step, self._limiter(zero=True))
+            return
+        channels, rate = list(emg_settings.channels), emg_settings.rate_hz
+        outcome = self.runner.run(
+            record, step, self._limiter(zero=True), keep_emg=True,
+            extra_results=lambda emg: {"mvc_rms_mv": mvc_peak_mv(emg, rate, channels) if emg is not None else {}},
+        )
+        values = outcome.sidecar.results.get("mvc_rms_mv", {})
+        merged = dict(self.store.manifest.mvc_mv or {})
+        for name, value in values.items():
+            merged[name] = max(value, merged.get(name, 0.0))
+        self.store.update(mvc_mv=merged)
+        self.store.log_event("mvc", json.dumps({k: round(v, 4) for k, v in values.items()}),
+                             trial_index=record.index)
+
+    def _law(self, name: str):
+        if self.models is None:
+            raise StudyRunnerError(f"condition '{name}' needs identified models but none exist yet")
+        c = self.protocol.controller
+        return make_law(name, self.models, alpha=c.alpha, lpv_gamma=c.lpv_gamma,
+                        lpv_lower_deg=c.lpv_lower_deg, lpv_upper_deg=c.lpv_upper_deg,
+                        u_range_kpa=self._u_range())
+
+    def _controller_info(self, law_name: str) -> dict:
+        c = self.protocol.controller
+        info = {"law": law_name, "alpha": c.alpha, "lpv_gamma": c.lpv_gamma,
+                "lpv_bounds_deg": [c.lpv_lower_deg, c.lpv_upper_deg],
+                "model_file_sha256": self.models_sha256}
+        if law_name in ("static", "dynamic", "dynamic_nolpv"):
+            info["stability"] = self._stability()
+        return info
+
+    def _stability(self) -> dict:
+        d3 = self.models["D3"]
+        report = stability_margin(self.protocol.controller.alpha, fit_nrmse=d3.fit.get("nrmse"))
+        if not report.stable:
+            self.observer.message(f"WARNING: {report.message}")
+        return report.to_dict()
+
+    def _run_feedforward_tracking(self, record: TrialRecord, block) -> None:
+        amp, freq = record.details["amplitude_deg"], record.details["frequency_hz"]
+        info = self._controller_info(record.condition)
+        info["note"] = "feedforward: the model's inverse drives the rig open-loop; alpha is not applied"
+        step = TrackingStep(record.planned_duration_s, lambda t: sine_deg(t, amp, freq), self._law(record.condition),
+                            ParticipantTask.RELAXED,
+                            {"kind": "sine", "amplitude_deg": amp, "frequency_hz": freq})
+        self.runner.run(record, step, self._limiter(), controller=info)
+
+    def _run_assisted_tracking(self, record: TrialRecord, block) -> None:
+        amp, speed = record.details["amplitude_deg"], record.details["speed_dps"]
+        law = self._law(record.condition) if record.condition != "none" else self._none_law()
+        step = TrackingStep(record.planned_duration_s, lambda t: triangle_deg(t, amp, speed), law,
+                            ParticipantTask.TRACK,
+                            {"kind": "triangle", "amplitude_deg": amp, "speed_dps": speed,
+                             "period_s": triangle_period_s(amp, speed)})
+        self.runner.run(record, step, self._limiter(), controller=self._controller_info(record.condition))
+
+    def _run_target_reaching(self, record: TrialRecord, block) -> None:
+        d = record.details
+        seq = TargetSequence(d["targets_deg"], d["tolerance_deg"], d["dwell_s"], d["timeout_s"])
+        law = self._law(record.condition) if record.condition != "none" else self._none_law()
+
+        def on_timeout(outcome: dict) -> None:
+            self.store.log_event("target_timeout", f"target {outcome['target_deg']:g} deg not reached "
+                                 f"within {d['timeout_s']:g} s", trial_index=record.index)
+
+        step = ReachingStep(seq, law, on_timeout=on_timeout)
+        self.runner.run(record, step, self._limiter(), controller=self._controller_info(record.condition))
+
+    def _none_law(self):
+        return make_law("none", self.models or {}, alpha=self.protocol.controller.alpha,
+                        lpv_gamma=self.protocol.controller.lpv_gamma,
+                        lpv_lower_deg=self.protocol.controller.lpv_lower_deg,
+                        lpv_upper_deg=self.protocol.controller.lpv_upper_deg,
+                        u_range_kpa=self._u_range())
+
+    def _load_models(self) -> None:
+        path = self.store.path / self.manifest.models_file
+        payload = path.read_bytes()
+        if self.manifest.models_sha256 and hashlib.sha256(payload).hexdigest() != self.manifest.models_sha256:
+            raise StudyRunnerError(f"{path} does not match the sha256 recorded in session.json")
+        self.models = load_models(ModelFile.model_validate_json(payload))
+
+
+def _atomic_write(path: Path, payload: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as handle:
+        handle.write(payload)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
