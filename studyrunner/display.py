@@ -34,6 +34,8 @@ class GuideFrame:
 
 def new_guide_figure(figure=None) -> GuideFrame:
     """Create the guide's artists on ``figure`` (a new matplotlib Figure if None)."""
+    from matplotlib.patches import Rectangle
+
     if figure is None:
         from matplotlib.figure import Figure
 
@@ -44,7 +46,9 @@ def new_guide_figure(figure=None) -> GuideFrame:
     ax.set_yticks([])
     ax.set_xlabel("wrist angle (deg)   extension <  > flexion")
     ax.axvline(0.0, color="0.8", lw=1)
-    band = ax.axvspan(-1, 1, color="tab:green", alpha=0.2, visible=False)
+    band = Rectangle((0.0, 0.0), 0.0, 1.0, transform=ax.get_xaxis_transform(), color="tab:green",
+                     alpha=0.2, visible=False)
+    ax.add_patch(band)
     (target,) = ax.plot([math.nan], [0.0], "o", ms=18, color="tab:red", label="target")
     (cursor,) = ax.plot([math.nan, math.nan], [-0.8, 0.8], "-", lw=4, color="tab:blue", label="you")
     title = ax.set_title("")
@@ -57,9 +61,8 @@ def draw_frame(frame: GuideFrame, target_deg: float, theta_deg: float,
     frame.target.set_data([target_deg], [0.0])
     frame.cursor.set_data([theta_deg, theta_deg], [-0.8, 0.8])
     if math.isfinite(tolerance_deg) and math.isfinite(target_deg):
-        lo, hi = target_deg - tolerance_deg, target_deg + tolerance_deg
-        frame.band.set_xy([[lo, 0], [lo, 1], [hi, 1], [hi, 0], [lo, 0]])
-        frame.band.set_transform(frame.axes.get_xaxis_transform())
+        frame.band.set_x(target_deg - tolerance_deg)
+        frame.band.set_width(2.0 * tolerance_deg)
         frame.band.set_visible(True)
     else:
         frame.band.set_visible(False)
