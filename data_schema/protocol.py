@@ -24,6 +24,8 @@ __all__ = [
     "Block",
     "Protocol",
     "BLOCK_KINDS",
+    "LocatedValueError",
+    "order_value_matches",
 ]
 
 from typing import Annotated, Any, Literal
@@ -37,6 +39,35 @@ NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 PositiveInt = Annotated[int, Field(gt=0)]
 Condition = Literal["none", "static", "dynamic", "dynamic_nolpv"]
 ModelName = Literal["S1", "S2", "S3", "D1", "D2", "D3"]
+
+
+class LocatedValueError(ValueError):
+    """A validator's ``ValueError`` that also says which part of the model is wrong.
+
+    ``loc`` is relative to the model (or field) whose validator raised it, e.g.
+    ``("blocks", 3, "id")`` from ``Protocol``; :mod:`data_schema.protocol_io`
+    appends it to pydantic's error location to point at the exact YAML node.
+    """
+
+    def __init__(self, message: str, loc: tuple[str | int, ...] = ()):
+        super().__init__(message)
+        self.loc = tuple(loc)
+
+
+def order_value_matches(name: str, value: float, unit: str) -> bool:
+    """Whether an OrderSpec ``first``/``last`` entry names a frequency or speed.
+
+    Frequencies and speeds are named by their number, optionally with the unit:
+    ``"0.1"`` or ``"0.1Hz"`` for 0.1 Hz (``unit="Hz"``), ``"8"`` or ``"8dps"``
+    for 8 deg/s (``unit="dps"``).
+    """
+    text = name.strip()
+    if text.lower().endswith(unit.lower()):
+        text = text[: -len(unit)].strip()
+    try:
+        return float(text) == float(value)
+    except ValueError:
+        return False
 
 
 class StrictModel(BaseModel):
@@ -64,9 +95,12 @@ class OrderSpec(StrictModel):
 
     @model_validator(mode="after")
     def _first_last_disjoint(self) -> OrderSpec:
+        for part in ("first", "last"):
+            _no_duplicates(getattr(self, part), part)
         both = set(self.first) & set(self.last)
         if both:
-            raise ValueError(f"items {sorted(both)} are in both 'first' and 'last'")
+            where = next(i for i, x in enumerate(self.last) if x in both)
+            raise LocatedValueError(f"items {sorted(both)} are in both 'first' and 'last'", ("last", where))
         return self
 
 
@@ -96,9 +130,12 @@ class EMGSettings(StrictModel):
     def _known_unique(cls, value: list[str]) -> list[str]:
         unknown = [c for c in value if c not in MUSCLES]
         if unknown:
-            raise ValueError(f"unknown EMG channel(s) {unknown}; known: {list(MUSCLES)}")
+            raise LocatedValueError(
+                f"unknown EMG channel(s) {unknown}; known: {list(MUSCLES)}", (value.index(unknown[0]),)
+            )
         if len(set(value)) != len(value):
-            raise ValueError("EMG channels are listed more than once")
+            again = next(i for i, c in enumerate(value) if c in value[:i])
+            raise LocatedValueError("EMG channels are listed more than once", (again,))
         if not value:
             raise ValueError("at least one EMG channel is needed")
         return value
@@ -115,8 +152,9 @@ class ControllerSettings(StrictModel):
     @model_validator(mode="after")
     def _bounds_ordered(self) -> ControllerSettings:
         if not self.lpv_lower_deg < self.lpv_upper_deg:
-            raise ValueError(
-                f"lpv_lower_deg ({self.lpv_lower_deg}) must be below lpv_upper_deg ({self.lpv_upper_deg})"
+            raise LocatedValueError(
+                f"lpv_lower_deg ({self.lpv_lower_deg}) must be below lpv_upper_deg ({self.lpv_upper_deg})",
+                ("lpv_lower_deg",),
             )
         return self
 
@@ -166,7 +204,7 @@ class CalibrationBlock(_BlockBase):
     @model_validator(mode="after")
     def _band(self) -> CalibrationBlock:
         if not self.chirp_start_hz < self.chirp_end_hz:
-            raise ValueError("chirp_start_hz must be below chirp_end_hz")
+            raise LocatedValueError("chirp_start_hz must be below chirp_end_hz", ("chirp_start_hz",))
         return self
 
 
@@ -205,9 +243,16 @@ class FeedforwardTrackingBlock(_BlockBase):
 
     @model_validator(mode="after")
     def _check(self) -> FeedforwardTrackingBlock:
-        _no_duplicates([f.frequency_hz for f in self.frequencies], "frequencies")
+        _no_duplicates([f.frequency_hz for f in self.frequencies], "frequencies", subfield="frequency_hz")
         _no_duplicates(self.models, "models")
         _order_names(self.model_order, self.models, "model_order")
+        _order_values(self.frequency_order, [f.frequency_hz for f in self.frequencies], "Hz", "frequency_order")
+        if self.mix_frequencies and self.frequency_order != OrderSpec():
+            raise LocatedValueError(
+                "frequency_order has no effect with mix_frequencies: true (model_order then orders "
+                "every (frequency, model) pair); remove it or set mix_frequencies: false",
+                ("frequency_order",),
+            )
         return self
 
 
@@ -235,17 +280,21 @@ class AssistedTrackingBlock(_BlockBase):
     @model_validator(mode="after")
     def _check(self) -> AssistedTrackingBlock:
         _no_duplicates(self.conditions, "conditions")
-        _no_duplicates([s.speed_dps for s in self.speeds], "speeds")
+        _no_duplicates([s.speed_dps for s in self.speeds], "speeds", subfield="speed_dps")
         every = set(self.conditions)
-        for spec in self.speeds:
-            dup = set(spec.extra_conditions) & every
+        for i, spec in enumerate(self.speeds):
+            _no_duplicates(spec.extra_conditions, "extra_conditions", ("speeds", i, "extra_conditions"))
+            dup = set(spec.extra_conditions) & set(self.conditions)
             if dup:
-                raise ValueError(
+                where = next(k for k, c in enumerate(spec.extra_conditions) if c in dup)
+                raise LocatedValueError(
                     f"speed {spec.speed_dps:g} deg/s lists {sorted(dup)} as extra although "
-                    "they are already in 'conditions'"
+                    "they are already in 'conditions'",
+                    ("speeds", i, "extra_conditions", where),
                 )
             every |= set(spec.extra_conditions)
         _order_names(self.condition_order, sorted(every), "condition_order")
+        _order_values(self.speed_order, [s.speed_dps for s in self.speeds], "dps", "speed_order")
         return self
 
 
@@ -260,7 +309,10 @@ class TargetReachingBlock(_BlockBase):
     dwell_s: PositiveFloat = 0.5
     timeout_s: PositiveFloat = 15.0
     """Per target: when it passes, the next target is shown and a timeout logged."""
-    target_order: OrderSpec = Field(default_factory=lambda: OrderSpec(mode="shuffled"))
+    target_order: OrderSpec = Field(default_factory=lambda: OrderSpec(mode="shuffled", repetitions="interleaved"))
+    """Order of the targets within one trial: ``interleaved`` (the default) visits
+    every target once per round, ``repeats`` rounds; ``blocked`` keeps each
+    target's repeats together."""
     conditions: list[Condition] = Field(default_factory=lambda: ["none", "static", "dynamic"], min_length=1)
     trials_per_condition: PositiveInt = 3
     condition_order: OrderSpec = Field(default_factory=OrderSpec)
@@ -272,7 +324,8 @@ class TargetReachingBlock(_BlockBase):
         _no_duplicates(self.conditions, "conditions")
         _order_names(self.condition_order, self.conditions, "condition_order")
         if self.target_order.first or self.target_order.last:
-            raise ValueError("target_order does not take 'first' or 'last'")
+            which = "first" if self.target_order.first else "last"
+            raise LocatedValueError("target_order does not take 'first' or 'last'", ("target_order", which))
         return self
 
 
@@ -315,29 +368,42 @@ class Protocol(StrictModel):
 
     @model_validator(mode="after")
     def _check(self) -> Protocol:
-        seen: set[str] = set()
-        for block in self.blocks:
+        seen: dict[str, int] = {}
+        for i, block in enumerate(self.blocks):
             if block.id in seen:
-                raise ValueError(f"block id '{block.id}' is used more than once")
-            seen.add(block.id)
+                raise LocatedValueError(
+                    f"block id '{block.id}' is used more than once (already by blocks.{seen[block.id]})",
+                    ("blocks", i, "id"),
+                )
+            seen[block.id] = i
         limit = self.rig.hardware_max_pressure_kpa
-        for block in self.blocks:
+        for i, block in enumerate(self.blocks):
             if isinstance(block, PressureRangeBlock) and block.ceiling_kpa > limit:
-                raise ValueError(
+                raise LocatedValueError(
                     f"block '{block.id}': ceiling_kpa {block.ceiling_kpa:g} is above the rig's "
-                    f"hardware_max_pressure_kpa {limit:g}"
+                    f"hardware_max_pressure_kpa {limit:g}",
+                    ("blocks", i, "ceiling_kpa"),
+                )
+            if isinstance(block, MVCBlock) and self.emg is None:
+                raise LocatedValueError(
+                    f"block '{block.id}' records MVCs but the protocol has no 'emg' section",
+                    ("blocks", i, "kind"),
                 )
         kinds = [b.kind for b in self.blocks]
         needs_models = {"feedforward_tracking", "assisted_tracking", "target_reaching"}
         for i, kind in enumerate(kinds):
             if kind in needs_models and "calibration" not in kinds[:i]:
                 if _needs_model(self.blocks[i]):
-                    raise ValueError(
+                    raise LocatedValueError(
                         f"block '{self.blocks[i].id}' needs identified models but no "
-                        "calibration block comes before it"
+                        "calibration block comes before it",
+                        ("blocks", i, "kind"),
                     )
         if "calibration" in kinds and "pressure_range" not in kinds[: kinds.index("calibration")]:
-            raise ValueError("a calibration block needs a pressure_range block before it")
+            raise LocatedValueError(
+                "a calibration block needs a pressure_range block before it",
+                ("blocks", kinds.index("calibration"), "kind"),
+            )
         return self
 
 
@@ -350,14 +416,34 @@ def _needs_model(block: Any) -> bool:
     return bool(conditions - {"none"})
 
 
-def _no_duplicates(values: list[Any], name: str) -> None:
+def _no_duplicates(
+    values: list[Any], name: str, prefix: tuple[str | int, ...] | None = None, subfield: str | None = None
+) -> None:
+    """Reject repeated values; the error points at the second occurrence."""
     if len(set(values)) != len(values):
         dup = sorted({v for v in values if values.count(v) > 1}, key=str)
-        raise ValueError(f"{name} lists {dup} more than once")
+        again = next(i for i, v in enumerate(values) if v in values[:i])
+        loc = (*(prefix if prefix is not None else (name,)), again, *((subfield,) if subfield else ()))
+        raise LocatedValueError(f"{name} lists {dup} more than once", loc)
 
 
 def _order_names(order: OrderSpec, allowed: list[str], name: str) -> None:
-    unknown = [x for x in order.first + order.last if x not in allowed]
-    if unknown:
-        raise ValueError(f"{name} names {unknown}, which the block does not run (runs {list(allowed)})")
+    for part in ("first", "last"):
+        for k, x in enumerate(getattr(order, part)):
+            if x not in allowed:
+                raise LocatedValueError(
+                    f"{name} names {x!r}, which the block does not run (runs {list(allowed)})",
+                    (name, part, k),
+                )
+
+
+def _order_values(order: OrderSpec, values: list[float], unit: str, name: str) -> None:
+    for part in ("first", "last"):
+        for k, x in enumerate(getattr(order, part)):
+            if not any(order_value_matches(x, v, unit) for v in values):
+                raise LocatedValueError(
+                    f"{name} names {x!r}, which is not one of the block's values "
+                    f"{[f'{v:g}{unit}' for v in values]}",
+                    (name, part, k),
+                )
 

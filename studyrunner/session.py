@@ -199,7 +199,7 @@ class _SessionExecution:
         block = self.blocks[record.block_id]
         handler = getattr(self, "_run_" + record.kind)
         handler(record, block)
-        rest_s = getattr(block, "rest_between_s", 0.0) or record.details.get("rest_after_s", 0.0)
+        rest_s = record.details.get("rest_after_s", 0.0)  # the planner sets it on all but a block's last trial
         if rest_s:
             self.clock.sleep_until(self.clock.now() + rest_s)
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from analysis.pipeline import analyze
 from studyrunner.demo import run_demo_sessions
 
 from ._console import OperatorConsole
@@ -21,6 +20,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    from analysis.pipeline import analyze  # imported here: the other commands start without it
+
     console = OperatorConsole(assume_yes=True)
     started = time.perf_counter()
     data_dir, results_dir = args.out / "data", args.out / "results"

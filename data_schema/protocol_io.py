@@ -1,0 +1,382 @@
+"""Loading protocol YAML with every problem located in the source (Sections IV-A, V-A).
+
+The protocol models live in :mod:`data_schema.protocol`; this module turns a
+YAML file into a :class:`~data_schema.protocol.Protocol` and turns every
+problem (YAML syntax, duplicate keys, wrong types, values out of range,
+unknown keys, cross-field checks) into a
+:class:`~data_schema.errors.ProtocolIssue` with the file, the 1-based line
+and column of the offending key or value, and the dotted field path. All
+problems found are raised together in one :class:`~data_schema.errors.ProtocolError`.
+
+Only :class:`yaml.SafeLoader` is used (through :class:`LocatingLoader`).
+Values are validated in pydantic's strict mode, so ``duration_s: "30"`` (text)
+or ``springs: 1`` are type errors instead of silent coercions. Cross-field
+checks (duplicate block ids, a ceiling above the hardware limit, ...) run once
+the fields they compare are valid, as pydantic runs model validators after the
+fields.
+"""
+from __future__ import annotations
+
+__all__ = ["LoadedProtocol", "LocatingLoader", "load_protocol", "parse_protocol_text"]
+
+import difflib
+import hashlib
+import types
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from .errors import ProtocolError, ProtocolIssue
+from .protocol import BLOCK_KINDS, LocatedValueError, Protocol
+
+Loc = tuple[str | int, ...]
+_MERGE_TAG = "tag:yaml.org,2002:merge"
+_STANDARD_MAP = "tag:yaml.org,2002:map"
+_STANDARD_SEQ = "tag:yaml.org,2002:seq"
+_CHOICE_NOUNS = {
+    "conditions": "condition",
+    "extra_conditions": "condition",
+    "models": "model name",
+    "directions": "direction",
+    "driver": "driver",
+    "actuator": "actuator",
+    "mode": "order mode",
+    "repetitions": "repetition scheme",
+}
+
+
+@dataclass(frozen=True)
+class LoadedProtocol:
+    """A validated protocol with the exact bytes it came from.
+
+    ``sha256`` is the hex digest of ``raw_bytes``; the session manifest records
+    it and the planner derives the participant's ordering seed from it.
+    """
+
+    protocol: Protocol
+    raw_bytes: bytes
+    sha256: str
+    path: Path
+
+
+class LocatingLoader(yaml.SafeLoader):
+    """Safe YAML loader that keeps each node's position and rejects duplicate keys.
+
+    :meth:`load_located` returns plain Python data plus two maps from field path
+    (a tuple of keys and list indices) to the 1-based ``(line, col)`` of the value
+    node and of its key node.
+    """
+
+    def __init__(self, text: str, filename: str):
+        super().__init__(text)
+        self.filename = filename
+        self.issues: list[ProtocolIssue] = []
+        self.value_pos: dict[Loc, tuple[int, int]] = {}
+        self.key_pos: dict[Loc, tuple[int, int]] = {}
+
+    def load_located(self) -> tuple[Any, bool]:
+        """Compose the single document; returns ``(data, empty)``."""
+        node = self.get_single_node()
+        if node is None:
+            return None, True
+        return self._build(node, (), frozenset()), False
+
+    def _issue(self, node: yaml.Node, path: Loc, message: str) -> None:
+        line, col = _pos(node)
+        self.issues.append(ProtocolIssue(self.filename, line, col, _dotted(path), message))
+
+    def _build(self, node: yaml.Node, path: Loc, active: frozenset[int]) -> Any:
+        self.value_pos.setdefault(path, _pos(node))
+        if id(node) in active:
+            self._issue(node, path, "an alias refers to itself (recursive YAML structure)")
+            return None
+        active = active | {id(node)}
+        if isinstance(node, yaml.MappingNode) and node.tag == _STANDARD_MAP:
+            return self._build_mapping(node, path, active)
+        if isinstance(node, yaml.SequenceNode) and node.tag == _STANDARD_SEQ:
+            return [self._build(item, (*path, i), active) for i, item in enumerate(node.value)]
+        return self.construct_object(node, deep=True)
+
+    def _build_mapping(self, node: yaml.MappingNode, path: Loc, active: frozenset[int]) -> dict[str, Any]:
+        first_seen: dict[Any, yaml.Node] = {}
+        for key_node, _ in node.value:
+            if key_node.tag == _MERGE_TAG or not isinstance(key_node, yaml.ScalarNode):
+                continue
+            key = self.construct_object(key_node)
+            if not isinstance(key, str):
+                continue
+            if key in first_seen:
+                line, _ = _pos(first_seen[key])
+                self._issue(key_node, (*path, key), f"duplicate key '{key}' (first given on line {line})")
+            else:
+                first_seen[key] = key_node
+        self.flatten_mapping(node)  # resolves YAML merge keys (<<: *anchor), later keys win
+        data: dict[str, Any] = {}
+        for key_node, value_node in node.value:
+            key = self.construct_object(key_node, deep=True) if isinstance(key_node, yaml.ScalarNode) else None
+            if not isinstance(key, str):
+                shown = key_node.value if isinstance(key_node, yaml.ScalarNode) else "a collection"
+                self._issue(key_node, path, f"keys must be names (text), got {shown!r}")
+                continue
+            child = (*path, key)
+            self.key_pos[child] = _pos(key_node)
+            self.value_pos.pop(child, None)
+            data[key] = self._build(value_node, child, active)
+        return data
+
+
+def load_protocol(path: str | Path) -> LoadedProtocol:
+    """Read, parse and validate a protocol file; raise ProtocolError listing every problem."""
+    path = Path(path)
+    name = str(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ProtocolError([ProtocolIssue(name, 1, 1, "", "file not found")]) from None
+    except IsADirectoryError:
+        raise ProtocolError([ProtocolIssue(name, 1, 1, "", "is a directory, not a protocol file")]) from None
+    except OSError as error:
+        reason = error.strerror or str(error)
+        raise ProtocolError([ProtocolIssue(name, 1, 1, "", f"cannot read file: {reason}")]) from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        before = raw[: error.start]
+        line = before.count(b"\n") + 1
+        col = error.start - (before.rfind(b"\n") + 1) + 1
+        message = f"not UTF-8 text (byte 0x{raw[error.start]:02x}); save the file as UTF-8"
+        raise ProtocolError([ProtocolIssue(name, line, col, "", message)]) from None
+    protocol = parse_protocol_text(text, filename=name)
+    return LoadedProtocol(protocol=protocol, raw_bytes=raw, sha256=hashlib.sha256(raw).hexdigest(), path=path)
+
+
+def parse_protocol_text(text: str, filename: str = "<string>") -> Protocol:
+    """Parse YAML text and validate it as a Protocol; raise ProtocolError listing every problem."""
+    loader = LocatingLoader(text, filename)
+    try:
+        data, empty = loader.load_located()
+    except yaml.MarkedYAMLError as error:
+        mark = error.problem_mark or error.context_mark
+        line, col = (mark.line + 1, mark.column + 1) if mark is not None else (1, 1)
+        problem = error.problem or "invalid YAML"
+        context = f" ({error.context})" if error.context else ""
+        label = "unsupported YAML" if isinstance(error, yaml.constructor.ConstructorError) else "YAML syntax error"
+        raise ProtocolError([ProtocolIssue(filename, line, col, "", f"{label}: {problem}{context}")]) from None
+    except yaml.YAMLError as error:
+        raise ProtocolError([ProtocolIssue(filename, 1, 1, "", f"YAML error: {error}")]) from None
+    finally:
+        loader.dispose()
+    if empty:
+        message = "file is empty; a protocol is a YAML mapping with study_id, version and blocks"
+        raise ProtocolError([ProtocolIssue(filename, 1, 1, "", message)])
+    if not isinstance(data, dict):
+        line, col = loader.value_pos.get((), (1, 1))
+        message = (
+            f"the top level must be a mapping (study_id: ..., version: ..., blocks: ...), got {_describe(data)}"
+        )
+        raise ProtocolError([*loader.issues, ProtocolIssue(filename, line, col, "", message)])
+    issues = list(loader.issues)
+    try:
+        protocol = Protocol.model_validate(data, strict=True)
+    except ValidationError as error:
+        issues.extend(_issue_from_error(item, data, loader, filename) for item in error.errors())
+        raise ProtocolError(sorted(issues, key=_issue_order)) from None
+    if issues:
+        raise ProtocolError(sorted(issues, key=_issue_order))
+    return protocol
+
+
+def _issue_order(issue: ProtocolIssue) -> tuple[int, int, str]:
+    return issue.line, issue.col, issue.path
+
+
+def _issue_from_error(item: dict[str, Any], data: dict[str, Any], loader: LocatingLoader, filename: str) -> ProtocolIssue:
+    """Map one pydantic error to a located issue with a message a person can act on."""
+    raw_loc: Loc = tuple(item["loc"])
+    kind = item["type"]
+    ctx = item.get("ctx") or {}
+    cause = ctx.get("error")
+    if isinstance(cause, LocatedValueError):
+        raw_loc = raw_loc + cause.loc
+    loc = _strip_tags(raw_loc, data)
+    value_given = item.get("input")
+    if kind == "union_tag_invalid":
+        loc = (*loc, "kind")
+        message = f"unknown block kind {ctx.get('tag')!r}; kinds: {', '.join(BLOCK_KINDS)}{_suggest(ctx.get('tag'), BLOCK_KINDS)}"
+    elif kind == "union_tag_not_found":
+        loc = (*loc, "kind")
+        message = f"block has no 'kind'; add one of: {', '.join(BLOCK_KINDS)}"
+    elif kind == "extra_forbidden":
+        allowed = _allowed_keys(raw_loc[:-1])
+        key = str(loc[-1])
+        message = f"unknown key '{key}'{_suggest(key, allowed)}; allowed keys: {', '.join(allowed)}"
+    elif kind == "missing":
+        message = f"required key '{loc[-1]}' is missing"
+    else:
+        message = _value_message(kind, ctx, value_given, item["msg"], loc)
+    if kind == "extra_forbidden" and loc in loader.key_pos:
+        line, col = loader.key_pos[loc]
+    else:
+        line, col = _nearest_position(loc, loader)
+    return ProtocolIssue(filename, line, col, _dotted(loc), message)
+
+
+def _value_message(kind: str, ctx: dict[str, Any], given: Any, default: str, loc: Loc) -> str:
+    shown = _describe(given)
+    if kind == "literal_error":
+        field = next((p for p in reversed(loc) if isinstance(p, str)), "")
+        noun = _CHOICE_NOUNS.get(field, "value")
+        valid = [v.strip().strip("'") for v in str(ctx.get("expected", "")).replace(" or ", ", ").split(",")]
+        return f"unknown {noun} {given!r}; valid: {', '.join(valid)}{_suggest(given, valid)}"
+    limits = {
+        "greater_than": "must be greater than {gt:g}",
+        "greater_than_equal": "must be at least {ge:g}",
+        "less_than": "must be less than {lt:g}",
+        "less_than_equal": "must be at most {le:g}",
+    }
+    if kind in limits:
+        return f"{limits[kind].format(**ctx)}, got {shown}"
+    types_ = {
+        "float_type": "must be a number",
+        "float_parsing": "must be a number",
+        "int_type": "must be a whole number",
+        "int_parsing": "must be a whole number",
+        "int_from_float": "must be a whole number",
+        "bool_type": "must be true or false",
+        "bool_parsing": "must be true or false",
+        "list_type": "must be a list",
+        "dict_type": "must be a mapping (key: value lines)",
+        "model_type": "must be a mapping (key: value lines)",
+        "model_attributes_type": "must be a mapping (key: value lines)",
+        "finite_number": "must be a finite number",
+    }
+    if kind in types_:
+        return f"{types_[kind]}, got {shown}"
+    if kind == "string_type":
+        hint = f"; quote it ('{given}') if it is meant as text" if isinstance(given, int | float) else ""
+        return f"must be text, got {shown}{hint}"
+    if kind == "too_short":
+        count = ctx.get("min_length", 1)
+        return f"must list at least {count} item{'s' if count != 1 else ''}"
+    if kind == "string_too_short":
+        return "must not be empty"
+    if kind == "string_pattern_mismatch":
+        return f"{given!r} is not a valid name: use letters, digits, '_' and '-', starting with a letter or digit"
+    if kind == "value_error":
+        return default.removeprefix("Value error, ")
+    return default
+
+
+def _strip_tags(loc: Loc, data: Any) -> Loc:
+    """Drop the discriminator tags pydantic puts in ``loc`` (``blocks.0.rest.duration_s``)."""
+    out: list[str | int] = []
+    node = data
+    for i, part in enumerate(loc):
+        is_tag = (
+            isinstance(node, dict)
+            and isinstance(part, str)
+            and part == node.get("kind")
+            and part in BLOCK_KINDS
+            and i < len(loc) - 1
+            and bool(out)
+            and isinstance(out[-1], int)
+        )
+        if is_tag:
+            continue
+        out.append(part)
+        if isinstance(node, dict) and isinstance(part, str):
+            node = node.get(part)
+        elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
+            node = node[part]
+        else:
+            node = None
+    return tuple(out)
+
+
+def _allowed_keys(raw_loc: Loc) -> list[str]:
+    """Field names of the model at ``raw_loc`` (pydantic's loc, tags included)."""
+    tp: Any = Protocol
+    for part in raw_loc:
+        tp = _step_type(tp, part)
+        if tp is None:
+            return []
+    tp = _unwrap(tp)
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return list(tp.model_fields)
+    return []
+
+
+def _step_type(tp: Any, part: str | int) -> Any:
+    tp = _unwrap(tp)
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        field = tp.model_fields.get(str(part))
+        return field.annotation if field is not None else None
+    origin = typing.get_origin(tp)
+    if origin is list and isinstance(part, int):
+        return typing.get_args(tp)[0]
+    if origin is dict:
+        return typing.get_args(tp)[1]
+    if origin in (typing.Union, types.UnionType):
+        for member in typing.get_args(tp):
+            member = _unwrap(member)
+            if isinstance(member, type) and issubclass(member, BaseModel) and "kind" in member.model_fields:
+                if typing.get_args(member.model_fields["kind"].annotation) == (part,):
+                    return member
+    return None
+
+
+def _unwrap(tp: Any) -> Any:
+    while True:
+        origin = typing.get_origin(tp)
+        if origin is typing.Annotated:
+            tp = typing.get_args(tp)[0]
+        elif origin in (typing.Union, types.UnionType) and type(None) in typing.get_args(tp):
+            rest = [a for a in typing.get_args(tp) if a is not type(None)]
+            if len(rest) != 1:
+                return tp
+            tp = rest[0]
+        else:
+            return tp
+
+
+def _nearest_position(loc: Loc, loader: LocatingLoader) -> tuple[int, int]:
+    """Position of the node at ``loc``, or of its closest existing parent (a missing key)."""
+    for end in range(len(loc), -1, -1):
+        if loc[:end] in loader.value_pos:
+            return loader.value_pos[loc[:end]]
+    return (1, 1)
+
+
+def _pos(node: yaml.Node) -> tuple[int, int]:
+    return node.start_mark.line + 1, node.start_mark.column + 1
+
+
+def _dotted(path: Loc) -> str:
+    return ".".join(str(p) for p in path)
+
+
+def _suggest(given: Any, options: typing.Iterable[str]) -> str:
+    if not isinstance(given, str):
+        return ""
+    close = difflib.get_close_matches(given, list(options), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+def _describe(value: Any) -> str:
+    if value is None:
+        return "nothing (the value is empty)"
+    if isinstance(value, bool):
+        return f"{str(value).lower()} (true/false)"
+    if isinstance(value, int | float):
+        return f"{value!r} (a number)"
+    if isinstance(value, str):
+        return f"{value!r} (text)"
+    if isinstance(value, list):
+        return "a list"
+    if isinstance(value, dict):
+        return "a mapping"
+    return f"{value!r} ({type(value).__name__})"

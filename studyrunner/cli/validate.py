@@ -1,0 +1,31 @@
+"""``studyrunner validate FILE...``: check protocol files, report every problem located."""
+from __future__ import annotations
+
+__all__ = ["NAME", "HELP", "add_arguments", "run"]
+
+import argparse
+import sys
+
+from data_schema.errors import ProtocolError
+from data_schema.protocol_io import load_protocol
+
+NAME = "validate"
+HELP = "Check protocol YAML files; print FILE: ok, or every problem as FILE:LINE:COL: field: message."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("files", nargs="+", metavar="FILE", help="protocol YAML file(s)")
+
+
+def run(args: argparse.Namespace) -> int:
+    bad = False
+    for name in args.files:
+        try:
+            load_protocol(name)
+        except ProtocolError as error:
+            bad = True
+            for issue in error.issues:
+                print(str(issue), file=sys.stderr)
+        else:
+            print(f"{name}: ok")
+    return 2 if bad else 0

@@ -1,0 +1,2 @@
+# expect: <root> | file is empty
+# nothing but comments here

@@ -1,0 +1,3 @@
+# expect: <root> | top level must be a mapping
+- study_id: t   #<
+- version: "1"
