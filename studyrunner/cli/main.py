@@ -59,6 +59,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except USER_ERRORS as error:
         print(f"studyrunner {args.command}: error: {error}", file=sys.stderr)
         return EXIT_USER_ERROR
+    except BrokenPipeError:  # output piped into head & co: stop quietly
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print(f"studyrunner {args.command}: interrupted", file=sys.stderr)
         return 130

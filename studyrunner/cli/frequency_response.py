@@ -1,0 +1,45 @@
+"""``studyrunner frequency-response``: the design study of Section II-C (Eq. 10-12, Fig. 2b)."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from controller.design_study import write_design_study
+from studyrunner.errors import StudyRunnerError
+
+__all__ = ["NAME", "HELP", "add_arguments", "run"]
+
+NAME = "frequency-response"
+HELP = "Write the effort frequency response of Fig. 2b (CSV, PNG, PDF) for no, static and dynamic control."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder (created if needed)")
+    parser.add_argument("--alpha", type=float, default=0.3, help="assistance factor alpha in (0, 1] (default 0.3)")
+    parser.add_argument("--k", type=float, default=1.5, help="joint stiffness k, N m/rad (default 1.5)")
+    parser.add_argument("--b", type=float, default=0.03, help="joint damping b, N m s/rad (default 0.03)")
+    parser.add_argument("--kp", type=float, default=50.0, help="human feedback gain Kp (default 50)")
+    parser.add_argument(
+        "--muscle-rise-s", type=float, default=0.06, help="10-90 %% rise time of the muscle lag L, s (default 0.06)"
+    )
+    parser.add_argument(
+        "--actuator-cutoff-hz", type=float, default=0.5, help="cut-off of the actuator lag S, Hz (default 0.5)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        paths = write_design_study(
+            args.out,
+            alpha=args.alpha,
+            k=args.k,
+            b=args.b,
+            kp=args.kp,
+            muscle_rise_s=args.muscle_rise_s,
+            actuator_cutoff_hz=args.actuator_cutoff_hz,
+        )
+    except OSError as error:
+        raise StudyRunnerError(f"cannot write the design study into {args.out}: {error}") from error
+    for path in paths:
+        print(path)
+    return 0

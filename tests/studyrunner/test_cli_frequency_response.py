@@ -1,0 +1,75 @@
+"""Tests of ``studyrunner frequency-response`` (studyrunner/cli/frequency_response.py).
+
+The command is run through ``studyrunner.cli.main.main`` (argument parsing, error
+mapping to one stderr line and exit code 2) with command discovery limited to this
+module, plus one smoke test of the real entry point with every command discovered.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+import studyrunner.cli.frequency_response as command
+from controller.design_study import effort_response
+from studyrunner.cli import main as cli_main
+
+FILES = ["fig2b_effort_response.csv", "fig2b_effort_response.png", "fig2b_effort_response.pdf"]
+
+
+@pytest.fixture
+def run_cli(monkeypatch):
+    monkeypatch.setattr(cli_main, "_commands", lambda: [command])
+    return cli_main.main
+
+
+def test_writes_the_three_files_and_prints_their_paths(run_cli, tmp_path, capsys):
+    out = tmp_path / "fig"
+    code = run_cli(["frequency-response", "--out", str(out), "--alpha", "0.5"])
+    captured = capsys.readouterr()
+    assert code == 0
+    assert captured.out.splitlines() == [str(out / name) for name in FILES]
+    assert captured.err == ""
+    table = pd.read_csv(out / FILES[0])
+    pd.testing.assert_frame_equal(table, effort_response(alpha=0.5), rtol=1e-8)
+
+
+def test_model_parameters_reach_the_table(run_cli, tmp_path, capsys):
+    out = tmp_path / "fig"
+    args = ["--k", "3.0", "--b", "0.05", "--kp", "20", "--muscle-rise-s", "0.1", "--actuator-cutoff-hz", "1.0"]
+    assert run_cli(["frequency-response", "--out", str(out), *args]) == 0
+    expected = effort_response(k=3.0, b=0.05, kp=20.0, muscle_rise_s=0.1, actuator_cutoff_hz=1.0)
+    pd.testing.assert_frame_equal(pd.read_csv(out / FILES[0]), expected, rtol=1e-8)
+
+
+def test_bad_alpha_is_one_stderr_line_and_exit_2(run_cli, tmp_path, capsys):
+    out = tmp_path / "fig"
+    code = run_cli(["frequency-response", "--out", str(out), "--alpha", "1.5"])
+    captured = capsys.readouterr()
+    assert code == 2
+    assert captured.err.splitlines() == [
+        "studyrunner frequency-response: error: effort_response alpha: must lie in (0, 1], got 1.5"
+    ]
+    assert not out.exists()
+
+
+def test_unwritable_output_is_one_stderr_line_and_exit_2(run_cli, tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    code = run_cli(["frequency-response", "--out", str(blocker / "fig")])
+    captured = capsys.readouterr()
+    assert code == 2
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("studyrunner frequency-response: error: cannot write the design study")
+
+
+def test_installed_entry_point_smoke(tmp_path):
+    out = tmp_path / "fig"
+    result = subprocess.run(
+        [sys.executable, "-m", "studyrunner", "frequency-response", "--out", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in out.iterdir()) == sorted(FILES)
