@@ -1,7 +1,7 @@
 """Error tree of the studyrunner package."""
 from __future__ import annotations
 
-__all__ = ["StudyRunnerError", "PlanError", "SessionStoreError", "SessionExistsError", "TrialAborted", "SafetyError"]
+__all__ = ["StudyRunnerError", "PlanError", "SessionStoreError", "SessionExistsError", "TrialAborted", "SafetyError", "LoopError"]
 
 
 class StudyRunnerError(RuntimeError):
@@ -18,6 +18,10 @@ class SessionStoreError(StudyRunnerError, OSError):
 
 class SessionExistsError(SessionStoreError, FileExistsError):
     """Refused to overwrite an existing session folder."""
+
+
+class LoopError(StudyRunnerError, ValueError):
+    """The fixed-rate loop or a clock was given invalid settings (rate, tick count, deadline)."""
 
 
 class SafetyError(StudyRunnerError):

@@ -11,7 +11,6 @@ __all__ = ["RunOptions", "SessionOutcome", "start_session", "resume_session"]
 
 import hashlib
 import json
-import os
 import shlex
 import subprocess
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ from . import __version__
 from .clock import RealClock, SimClock
 from .display import open_display
 from .errors import StudyRunnerError, TrialAborted
+from .fileio import atomic_write_bytes
 from .mvc import mvc_peak_mv
 from .observer import RunObserver
 from .planner import plan_session
@@ -275,7 +275,7 @@ class _SessionExecution:
         path = self.store.path / MODELS_FILE
         path.parent.mkdir(exist_ok=True)
         payload = model_file.model_dump_json(indent=2).encode()
-        _atomic_write(path, payload)
+        atomic_write_bytes(path, payload)
         plots = result.plot(self.store.models_dir)
         self.models_sha256 = hashlib.sha256(payload).hexdigest()
         self.store.update(models_file=MODELS_FILE, models_sha256=self.models_sha256)
@@ -371,11 +371,3 @@ class _SessionExecution:
             raise StudyRunnerError(f"{path} does not match the sha256 recorded in session.json")
         self.models = load_models(ModelFile.model_validate_json(payload))
 
-
-def _atomic_write(path: Path, payload: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as handle:
-        handle.write(payload)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)

@@ -78,7 +78,6 @@ class TrialRunner:
         period = 1.0 / self.rate_hz
         n_max = int(round(step.duration_s * self.rate_hz))
         writer = self.store.begin_trial(record, emg_channels=list(emg.channels) if emg else None)
-        self.store.log_event("trial_started", record.folder_stem, trial_index=record.index)
         self.observer.trial_started(record.index, self.n_trials, record.folder_stem, step.duration_s)
         kin_append = writer.kin.append
         emg_writer = writer.emg
@@ -133,7 +132,7 @@ class TrialRunner:
                 kept_u.append(u)
                 kept_theta.append(theta)
             state["overruns"] += overrun
-            state["ticks"] = k + 1
+            state["ticks"] += 1
             state["t"] = t
             if t >= state["next_live"]:
                 state["next_live"] = t + LIVE_EVERY_S
@@ -162,7 +161,7 @@ class TrialRunner:
             started_at=started_at,
             ended_at=_now_iso(),
             end_reason=reason,
-            duration_s=round(state["ticks"] / self.rate_hz, 6),
+            duration_s=round(state["t"] + period, 6) if state["ticks"] else 0.0,
             loop_rate_hz=self.rate_hz,
             emg_rate_hz=emg.rate_hz if emg else None,
             samples_kin=state["ticks"],
@@ -175,7 +174,6 @@ class TrialRunner:
             units=dict(KIN_UNITS),
         )
         finished = writer.finish(sidecar)
-        self.store.log_event("trial_" + status, reason, trial_index=record.index)
         self.observer.trial_finished(record.index, status, reason)
         self.session_done_s += step.duration_s
         outcome = TrialOutcome(
