@@ -1,0 +1,390 @@
+"""One linear mixed model fit with a random intercept per participant (Section V-A).
+
+``metric ~ condition [+ trial | * trial] + (1 | participant)``, fitted with
+``statsmodels.formula.api.mixedlm`` (groups = participant, condition coded
+``C(condition, Treatment(reference="none"))``, trial numeric). The backward
+selection and the study 2 tables built on it are in :mod:`analysis.mixed`.
+
+How a fit is made, and why:
+
+- With one random intercept the only non-linear parameter is the ratio
+  ``theta`` of the random-intercept SD to the residual SD. statsmodels' own
+  gradient search, started at ``theta = 1``, stops with errors of order 1e-4
+  in the variance (standard errors off lme4 by up to 5e-5 relative), fails to
+  converge for about half of the fits whose variance estimate is near zero,
+  can lose up to 0.4 log-likelihood units there, and occasionally raises
+  ``LinAlgError``. So :class:`_Profile` first maximises the exact
+  profiled (RE)ML log-likelihood over ``theta >= 0`` (a grid, then bounded
+  Brent), and statsmodels' fit starts from that optimum; its log-likelihood
+  is checked against the profile value.
+- A fit is *singular* when ``theta < 1e-4`` (lme4's ``isSingular``
+  tolerance). statsmodels' own "MLE may be on the boundary" warning tests the
+  variance against 0.01 in the metric's units, which fires for every metric
+  with small values (EMG fractions of MVC); it is replaced by the scale-free
+  test. Every other statsmodels warning is recorded.
+- Fixed effects are named as lme4 names them (``(Intercept)``,
+  ``conditionstatic``, ``trial``, ``conditionstatic:trial``).
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import statsmodels.formula.api as smf
+from scipy import optimize
+from scipy import stats as sps
+
+from .columns import FIXED_EFFECT_COLUMNS, REFERENCE_CONDITION, STUDY2_CONDITIONS
+from .errors import AnalysisError
+
+__all__ = [
+    "MIN_PARTICIPANTS",
+    "SINGULAR_THETA",
+    "MODEL_TERMS",
+    "LMMFit",
+    "PreparedData",
+    "prepare_lmm_data",
+    "fit_prepared",
+    "fit_lmm",
+    "fixed_effects",
+    "fixed_effects_table",
+    "wald_test",
+]
+
+MIN_PARTICIPANTS = 3
+"""Fewest participants a mixed model is fitted with."""
+
+SINGULAR_THETA = 1e-4
+"""Random-intercept SD over residual SD below which a fit is singular (lme4 default)."""
+
+MODEL_TERMS: dict[str, str] = {
+    "interaction": "condition * trial",
+    "additive": "condition + trial",
+    "condition": "condition",
+}
+"""Fixed-effect terms of each model kind, in lme4 notation."""
+
+_THETA_FLOOR = 1e-5
+"""Smallest theta handed to statsmodels, which inverts the random-effect covariance."""
+
+_LLF_TOLERANCE = 1e-6
+_BOUNDARY_MESSAGE = "The MLE may be on the boundary of the parameter space."
+_LEVEL = re.compile(r"\[T\.(?P<level>[^\]]+)\]")
+
+
+def _term_name(name: str) -> str:
+    """statsmodels/patsy coefficient name -> lme4's (``conditionstatic:trial``)."""
+    if name == "Intercept":
+        return "(Intercept)"
+    if name == "trial":
+        return "trial"
+    match = _LEVEL.search(name)
+    if match is None:
+        raise AnalysisError(f"unexpected fixed-effect name {name!r}")
+    rest = name.replace(match.group(0), "")
+    return f"condition{match.group('level')}" + (":trial" if "trial" in rest else "")
+
+
+def wald_test(estimate: float, variance: float) -> tuple[float, float, float]:
+    """Wald z test of a linear combination: ``(se, z, p)``, ``p = 2 (1 - Phi(|z|))``.
+
+    The normal reference is statsmodels' for ``MixedLMResults.pvalues``; lme4
+    gives no p-values, and Satterthwaite df (lmerTest) are not used.
+    """
+    se = float(np.sqrt(variance)) if variance > 0 else np.nan
+    z = estimate / se if se > 0 else np.nan
+    p = float(2.0 * sps.norm.sf(abs(z))) if np.isfinite(z) else np.nan
+    return se, float(z), p
+
+
+def fixed_effects(result: Any) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """lme4-style names, estimates and REML/ML covariance of the fixed effects."""
+    names = [_term_name(n) for n in result.model.exog_names]
+    beta = np.asarray(result.fe_params, dtype=float)
+    cov = np.asarray(result.cov_params(), dtype=float)[: len(names), : len(names)]
+    return names, beta, cov
+
+
+def fixed_effects_table(result: Any) -> pd.DataFrame:
+    """Coefficients of a ``MixedLMResults`` with Wald tests (:data:`~analysis.columns.FIXED_EFFECT_COLUMNS`)."""
+    names, beta, cov = fixed_effects(result)
+    rows = []
+    for j, name in enumerate(names):
+        se, z, p = wald_test(float(beta[j]), float(cov[j, j]))
+        rows.append(
+            {"term": name, "estimate": float(beta[j]), "se": se, "statistic": z, "p_unc": p}
+        )
+    return pd.DataFrame(rows, columns=list(FIXED_EFFECT_COLUMNS))
+
+
+def _r_formula(metric: str, kind: str) -> str:
+    return f"{metric} ~ {MODEL_TERMS[kind]} + (1 | participant)"
+
+
+def _patsy_formula(kind: str, reference: str) -> str:
+    condition = f"C(condition, Treatment(reference={reference!r}))"
+    return {
+        "interaction": f"y ~ {condition} * trial",
+        "additive": f"y ~ {condition} + trial",
+        "condition": f"y ~ {condition}",
+    }[kind]
+
+
+class _Profile:
+    """Profiled (RE)ML log-likelihood of the random-intercept model as a function of ``theta``.
+
+    With ``lambda = theta^2`` and ``V_i = sigma^2 (I + lambda 1 1')`` for the
+    ``n_i`` rows of group ``i``, ``V_i^{-1} = sigma^{-2} (I - c_i 1 1')`` with
+    ``c_i = lambda / (1 + n_i lambda)`` and ``log|V_i| = n_i log sigma^2 +
+    log(1 + n_i lambda)``. The GLS estimate ``beta`` and ``sigma^2 = Q / n``
+    (ML) or ``Q / (n - p)`` (REML), ``Q`` the weighted residual sum of
+    squares, are profiled out; REML adds ``-1/2 log|X' V^{-1} X|`` (unscaled),
+    the criterion of lme4 and statsmodels.
+    """
+
+    def __init__(self, x: np.ndarray, y: np.ndarray, groups: np.ndarray, reml: bool) -> None:
+        codes, uniques = pd.factorize(pd.Series(groups), sort=True)
+        self.codes = np.asarray(codes)
+        self.n_groups = len(uniques)
+        self.x, self.y, self.reml = x, y, reml
+        self.n_i = np.bincount(self.codes, minlength=self.n_groups).astype(float)
+        self.sums_x = np.zeros((self.n_groups, x.shape[1]))
+        np.add.at(self.sums_x, self.codes, x)
+        self.sums_y = np.bincount(self.codes, weights=y, minlength=self.n_groups)
+        self.xtx = x.T @ x
+        self.xty = x.T @ y
+
+    def loglike(self, theta: float) -> float:
+        """Log-likelihood at ``theta`` (random-intercept SD over residual SD)."""
+        lam = theta * theta
+        n, p = self.x.shape
+        c = lam / (1.0 + self.n_i * lam)
+        weighted = self.sums_x.T * c
+        xtwx = self.xtx - weighted @ self.sums_x
+        xtwy = self.xty - weighted @ self.sums_y
+        beta = np.linalg.solve(xtwx, xtwy)
+        resid = self.y - self.x @ beta
+        sums_r = np.bincount(self.codes, weights=resid, minlength=self.n_groups)
+        q = float(resid @ resid - np.sum(c * sums_r * sums_r))
+        dof = n - p if self.reml else n
+        llf = -0.5 * dof * np.log(2.0 * np.pi * q / dof) - 0.5 * dof
+        llf -= 0.5 * float(np.sum(np.log1p(self.n_i * lam)))
+        if self.reml:
+            llf -= 0.5 * float(np.linalg.slogdet(xtwx)[1])
+        return float(llf)
+
+    def maximise(self) -> tuple[float, float]:
+        """``(theta, llf)`` at the maximum over [0, 1000]: a grid, then bounded Brent."""
+
+        def nll(theta: float) -> float:
+            return -self.loglike(theta)
+
+        grid = np.concatenate([[0.0], np.geomspace(1e-3, 1e3, 61)])
+        values = np.array([nll(t) for t in grid])
+        k = int(np.argmin(values))
+        lower, upper = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+        best_theta, best_nll = float(grid[k]), float(values[k])
+        refined = optimize.minimize_scalar(
+            nll, bounds=(lower, upper), method="bounded", options={"xatol": 1e-12}
+        )
+        if refined.fun < best_nll:
+            best_theta, best_nll = float(refined.x), float(refined.fun)
+        return best_theta, -best_nll
+
+
+@dataclass
+class LMMFit:
+    """One fit of ``metric ~ <terms> + (1 | participant)`` (Section V-A).
+
+    ``result`` is the statsmodels ``MixedLMResults`` (None when the model is
+    not estimable or the fit failed; ``error`` then says why). ``theta`` is
+    the random-intercept SD over the residual SD, ``singular`` is
+    ``theta < SINGULAR_THETA``, ``warnings`` the messages caught while
+    fitting (statsmodels' plus the singular note).
+    """
+
+    kind: str
+    formula: str
+    reml: bool
+    result: Any = None
+    llf: float = np.nan
+    k_fe: int = 0
+    converged: bool = False
+    singular: bool = False
+    theta: float = np.nan
+    warnings: list[str] = field(default_factory=list)
+    error: str | None = None
+
+    @property
+    def label(self) -> str:
+        """``"ML condition * trial"`` style name used in messages."""
+        return f"{'REML' if self.reml else 'ML'} {MODEL_TERMS[self.kind]}"
+
+    def fixed_effects(self) -> pd.DataFrame:
+        """Coefficients with Wald z tests, columns :data:`analysis.columns.FIXED_EFFECT_COLUMNS`.
+
+        Empty when there is no fit.
+        """
+        if self.result is None:
+            return pd.DataFrame(columns=list(FIXED_EFFECT_COLUMNS))
+        return fixed_effects_table(self.result)
+
+
+def fit_prepared(frame: pd.DataFrame, metric: str, kind: str, reml: bool, reference: str) -> LMMFit:
+    """Fit model ``kind`` (a key of :data:`MODEL_TERMS`) to a :class:`PreparedData` frame.
+
+    Not estimable (rank-deficient design, too few rows, an exact fit) or a
+    failed fit gives an :class:`LMMFit` with ``error`` set; never raises for
+    data reasons.
+    """
+    fit = LMMFit(kind=kind, formula=_r_formula(metric, kind), reml=reml)
+    model = smf.mixedlm(_patsy_formula(kind, reference), frame, groups=frame["participant"])
+    x = np.asarray(model.exog, dtype=float)
+    y = np.asarray(model.endog, dtype=float)
+    fit.k_fe = x.shape[1]
+    rank = int(np.linalg.matrix_rank(x))
+    if rank < x.shape[1]:
+        fit.error = (
+            f"design of {MODEL_TERMS[kind]} is rank-deficient ({rank} < {x.shape[1]} columns)"
+        )
+        return fit
+    if y.size <= x.shape[1] + 1:
+        fit.error = f"{y.size} observations are too few for {x.shape[1]} fixed effects"
+        return fit
+    ols_resid = y - x @ np.linalg.lstsq(x, y, rcond=None)[0]
+    if float(ols_resid @ ols_resid) <= 1e-20 * float(np.sum((y - y.mean()) ** 2)):
+        fit.error = f"{MODEL_TERMS[kind]} explains the data exactly (no residual variance)"
+        return fit
+    theta, profile_llf = _Profile(x, y, frame["participant"].to_numpy(), reml).maximise()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            result = model.fit(reml=reml, start_params=np.array([max(theta, _THETA_FLOOR)]))
+        except (np.linalg.LinAlgError, ValueError) as error:
+            fit.error = f"{fit.label} fit failed: {error}"
+            return fit
+    messages = []
+    for item in caught:
+        text = str(item.message)
+        if text != _BOUNDARY_MESSAGE and text not in messages:
+            messages.append(text)
+    fit.result = result
+    fit.llf = float(result.llf)
+    fit.converged = bool(result.converged)
+    # theta of the profile optimum: statsmodels got at least _THETA_FLOOR
+    fit.theta = theta
+    fit.singular = theta < SINGULAR_THETA
+    if fit.singular:
+        messages.append(
+            f"singular fit: random-intercept SD estimate is {theta:.2g} residual SDs "
+            f"(< {SINGULAR_THETA:g}, boundary)"
+        )
+    if abs(fit.llf - profile_llf) > _LLF_TOLERANCE * max(1.0, abs(profile_llf)):
+        messages.append(
+            f"statsmodels log-likelihood {fit.llf:.8g} differs from the profile optimum {profile_llf:.8g}"
+        )
+    fit.warnings = [f"{fit.label}: {m}" for m in messages]
+    return fit
+
+
+def _ordered_levels(values: Sequence[str]) -> list[str]:
+    present = set(values)
+    known = [c for c in STUDY2_CONDITIONS if c in present]
+    return known + sorted(present.difference(known))
+
+
+@dataclass
+class PreparedData:
+    """Rows ready for fitting and what was found while preparing them.
+
+    ``frame`` has columns participant, condition (str), trial (float) and
+    ``y`` (the metric), NaN metric rows dropped; ``levels`` are the
+    condition levels in the input rows, ``levels_with_data`` those with a
+    metric value; ``problems`` are non-fatal findings, ``fatal`` (or None)
+    says why no model can be fitted.
+    """
+
+    frame: pd.DataFrame
+    levels: list[str]
+    levels_with_data: list[str]
+    problems: list[str]
+    fatal: str | None
+
+
+def prepare_lmm_data(data: pd.DataFrame, metric: str, reference: str) -> PreparedData:
+    """Validate and tidy one trajectory's rows for :func:`fit_prepared` (Section V-A).
+
+    Missing or non-numeric columns raise :class:`~analysis.errors.AnalysisError`;
+    degenerate data (fewer than :data:`MIN_PARTICIPANTS` participants, the
+    reference level or all but one level without data, a constant metric)
+    is reported in ``fatal``.
+    """
+    missing = [c for c in ("participant", "condition", "trial", metric) if c not in data.columns]
+    if missing:
+        raise AnalysisError(f"data lacks column(s) {missing} needed for the mixed model")
+    try:
+        trial = pd.to_numeric(data["trial"], errors="raise").astype(float)
+        values = pd.to_numeric(data[metric], errors="raise").astype(float)
+    except (TypeError, ValueError) as error:
+        raise AnalysisError(f"trial and {metric} must be numeric: {error}") from error
+    frame = pd.DataFrame(
+        {
+            "participant": data["participant"].astype(str).to_numpy(dtype=object),
+            "condition": data["condition"].astype(str).to_numpy(dtype=object),
+            "trial": trial.to_numpy(),
+            "y": values.to_numpy(),
+        }
+    )
+    levels = _ordered_levels(frame["condition"].tolist())
+    problems: list[str] = []
+    bad_trial = frame["y"].notna() & frame["trial"].isna()
+    if bad_trial.any():
+        problems.append(f"{int(bad_trial.sum())} row(s) without a trial number dropped")
+    frame = frame.loc[np.isfinite(frame["y"]) & np.isfinite(frame["trial"])].reset_index(drop=True)
+    with_data = _ordered_levels(frame["condition"].tolist())
+    for level in levels:
+        if level not in with_data:
+            problems.append(f"condition level '{level}' has no {metric} data")
+    fatal = None
+    n_participants = frame["participant"].nunique()
+    if reference not in with_data:
+        fatal = f"reference condition '{reference}' has no {metric} data"
+    elif len(with_data) < 2:
+        fatal = f"only one condition level ('{with_data[0]}') has {metric} data"
+    elif n_participants < MIN_PARTICIPANTS:
+        fatal = f"too few participants ({n_participants} < {MIN_PARTICIPANTS})"
+    elif np.ptp(frame["y"].to_numpy()) == 0.0:
+        fatal = f"{metric} has no variance"
+    return PreparedData(frame, levels, with_data, problems, fatal)
+
+
+def fit_lmm(
+    data: pd.DataFrame,
+    metric: str,
+    *,
+    trial: bool = True,
+    interaction: bool = False,
+    reml: bool = True,
+    reference: str = REFERENCE_CONDITION,
+) -> LMMFit:
+    """Fit one model ``metric ~ condition [+ trial | * trial] + (1 | participant)`` (Section V-A).
+
+    ``data`` needs columns participant, condition, trial and ``metric``; rows
+    with a NaN metric are dropped. Degenerate data (fewer than 3
+    participants, the reference level without data, a rank-deficient design)
+    gives an :class:`LMMFit` whose ``error`` says why and whose ``result`` is
+    None. Missing columns raise :class:`~analysis.errors.AnalysisError`.
+    """
+    if interaction and not trial:
+        raise AnalysisError("an interaction with trial needs trial in the model")
+    kind = "interaction" if interaction else ("additive" if trial else "condition")
+    prepared = prepare_lmm_data(data, metric, reference)
+    if prepared.fatal:
+        return LMMFit(kind=kind, formula=_r_formula(metric, kind), reml=reml, error=prepared.fatal)
+    return fit_prepared(prepared.frame, metric, kind, reml, reference)

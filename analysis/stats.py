@@ -1,0 +1,341 @@
+"""Study 1 statistics: Shapiro-Wilk, paired t or Wilcoxon, Benjamini-Hochberg (Section IV-A).
+
+"To compare the performance of the different models, we first used the
+Shapiro-Wilk test to evaluate normality in our data. If the data followed a
+normal distribution, we conducted a paired T-test for each static and dynamic
+model pair [...]. If the data was not normally distributed, we used the
+Wilcoxon Signed-Rank Test. We used a significance threshold of 0.05 and
+corrected the P-values [...] for each reference trajectory using the false
+discovery rate and Benjamini-Hochberg procedure." (Section IV-A)
+
+One function is one test and returns a tidy DataFrame whose columns come from
+:mod:`analysis.columns`. Degenerate input (too few values, no variance) gives
+a :class:`DegenerateInputWarning` and NaN, never an exception; the table
+builders record the reason in the ``reason`` column instead of warning.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+from scipy import stats as sps
+
+from .columns import (
+    METRICS_STUDY1,
+    PAIRED_TEST_COLUMNS,
+    SHAPIRO_COLUMNS,
+    STUDY1_COLUMNS,
+    STUDY1_PAIRS,
+    pair_label,
+    trajectory_sort_key,
+)
+from .errors import AnalysisError
+
+__all__ = [
+    "DegenerateInputWarning",
+    "shapiro_wilk",
+    "paired_test",
+    "bh_correct",
+    "study1_paired_tests",
+]
+
+MIN_N = 3
+"""Fewest values Shapiro-Wilk (and so the paired-test choice) accepts."""
+
+EXACT_WILCOXON_MAX_N = 50
+"""Largest number of non-zero differences for which the exact Wilcoxon null
+distribution is used (as R's ``wilcox.test`` and scipy's ``method="auto"``)."""
+
+
+class DegenerateInputWarning(UserWarning):
+    """A test got input it cannot be computed on; its result is NaN."""
+
+
+def _as_float_1d(values: object, name: str) -> np.ndarray:
+    try:
+        array = np.asarray(values, dtype=float)
+    except (TypeError, ValueError) as error:
+        raise AnalysisError(f"{name} must be numeric, got {type(values).__name__}") from error
+    if array.ndim != 1:
+        raise AnalysisError(f"{name} must be one-dimensional, got shape {array.shape}")
+    return array
+
+
+def _fmt_p(p: float) -> str:
+    return f"{p:.2g}"
+
+
+def shapiro_wilk(x: Sequence[float] | np.ndarray | pd.Series) -> pd.DataFrame:
+    """Shapiro-Wilk test of normality (Section IV-A), NaN values dropped.
+
+    The statistic is
+
+    .. math:: W = \\frac{(\\sum_i a_i x_{(i)})^2}{\\sum_i (x_i - \\bar x)^2}
+
+    with the Royston (1995) coefficients ``a_i`` and p-value, as
+    ``scipy.stats.shapiro`` and R's ``shapiro.test``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row, columns :data:`analysis.columns.SHAPIRO_COLUMNS`: ``n``
+        (finite values used), ``W``, ``p_unc``. With fewer than 3 values or
+        zero variance: a :class:`DegenerateInputWarning` and NaN ``W`` and
+        ``p_unc``.
+
+    Examples
+    --------
+    >>> int(shapiro_wilk([2.1, 2.5, 1.9, 2.8, 2.2, 2.4]).loc[0, "n"])
+    6
+    """
+    values = _as_float_1d(x, "x")
+    values = values[np.isfinite(values)]
+    n = int(values.size)
+    w = p = np.nan
+    if n < MIN_N:
+        warnings.warn(
+            f"Shapiro-Wilk needs at least {MIN_N} values, got {n}; W and p are NaN",
+            DegenerateInputWarning,
+            stacklevel=2,
+        )
+    elif np.ptp(values) == 0.0:
+        warnings.warn(
+            "Shapiro-Wilk is undefined for values with zero variance; W and p are NaN",
+            DegenerateInputWarning,
+            stacklevel=2,
+        )
+    else:
+        result = sps.shapiro(values)
+        w, p = float(result.statistic), float(result.pvalue)
+    return pd.DataFrame([{"n": n, "W": w, "p_unc": p}], columns=list(SHAPIRO_COLUMNS))
+
+
+def _wilcoxon(d: np.ndarray) -> tuple[float, float, str]:
+    """Two-sided Wilcoxon signed-rank test of the differences ``d``."""
+    nonzero = d[d != 0.0]
+    n_zero = int(d.size - nonzero.size)
+    ties = np.unique(np.abs(nonzero)).size < nonzero.size
+    exact = nonzero.size <= EXACT_WILCOXON_MAX_N and not ties
+    method = "exact" if exact else "approx"
+    result = sps.wilcoxon(d, zero_method="wilcox", method=method)
+    note = "exact p" if exact else "normal approximation (ties or n > 50)"
+    if n_zero:
+        note += f"; {n_zero} zero difference(s) dropped"
+    return float(result.statistic), float(result.pvalue), note
+
+
+def paired_test(
+    x: Sequence[float] | np.ndarray | pd.Series,
+    y: Sequence[float] | np.ndarray | pd.Series,
+    *,
+    alpha: float = 0.05,
+) -> pd.DataFrame:
+    """Paired t-test or Wilcoxon signed-rank test, chosen by Shapiro-Wilk (Section IV-A).
+
+    The differences ``d = x - y`` of the complete pairs (pairs with a NaN in
+    either value are dropped and counted) are tested for normality with
+    :func:`shapiro_wilk`. If ``p_shapiro >= alpha`` the paired t-test runs,
+
+    .. math:: t = \\frac{\\bar d}{s_d / \\sqrt{n}}, \\quad \\nu = n - 1,
+
+    otherwise the Wilcoxon signed-rank test (zero differences dropped, the
+    Wilcoxon convention; exact null distribution for up to 50 non-zero
+    differences without ties, else the normal approximation with tie
+    correction and no continuity correction, as scipy's defaults). Both are
+    two-sided. If the differences are all equal but not zero, normality cannot
+    be tested and the Wilcoxon test is used.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row, columns :data:`analysis.columns.PAIRED_TEST_COLUMNS`: ``n``
+        complete pairs, ``n_dropped``, ``mean_x``, ``mean_y``, ``W`` and
+        ``p_shapiro`` (Shapiro-Wilk on x - y), ``test`` ("paired_t",
+        "wilcoxon" or "none"), ``reason``, ``statistic`` (t, or scipy's
+        min(W+, W-)), ``p_unc``. Fewer than 3 pairs or all differences zero:
+        a :class:`DegenerateInputWarning`, ``test`` "none", NaN statistic
+        and p, and the reason.
+
+    Examples
+    --------
+    >>> row = paired_test([1.0, 2.0, 3.0, 4.0, 5.0], [1.2, 2.1, 3.5, 4.2, 5.9])
+    >>> row.loc[0, "test"]
+    'paired_t'
+    """
+    xa, ya = _as_float_1d(x, "x"), _as_float_1d(y, "y")
+    if xa.size != ya.size:
+        raise AnalysisError(f"x and y must pair up: x has {xa.size} values, y has {ya.size}")
+    if not 0.0 < alpha < 1.0:
+        raise AnalysisError(f"alpha must be in (0, 1), got {alpha}")
+    keep = np.isfinite(xa) & np.isfinite(ya)
+    xa, ya = xa[keep], ya[keep]
+    n = int(xa.size)
+    row: dict[str, object] = {
+        "n": n,
+        "n_dropped": int(keep.size - n),
+        "mean_x": float(np.mean(xa)) if n else np.nan,
+        "mean_y": float(np.mean(ya)) if n else np.nan,
+        "W": np.nan,
+        "p_shapiro": np.nan,
+        "test": "none",
+        "reason": "",
+        "statistic": np.nan,
+        "p_unc": np.nan,
+    }
+    d = xa - ya
+    if n < MIN_N:
+        row["reason"] = f"fewer than {MIN_N} complete pairs (n={n})"
+    elif np.all(d == 0.0):
+        row["reason"] = "all differences are zero"
+    if row["reason"]:
+        warnings.warn(f"paired test not run: {row['reason']}", DegenerateInputWarning, stacklevel=2)
+        return pd.DataFrame([row], columns=list(PAIRED_TEST_COLUMNS))
+
+    if np.ptp(d) == 0.0:
+        statistic, p, note = _wilcoxon(d)
+        row.update(
+            test="wilcoxon",
+            statistic=statistic,
+            p_unc=p,
+            reason=f"differences all equal ({d[0]:.3g}): normality not testable; Wilcoxon signed-rank, {note}",
+        )
+        return pd.DataFrame([row], columns=list(PAIRED_TEST_COLUMNS))
+
+    shapiro = sps.shapiro(d)
+    w, p_shapiro = float(shapiro.statistic), float(shapiro.pvalue)
+    row.update(W=w, p_shapiro=p_shapiro)
+    if p_shapiro >= alpha:
+        result = sps.ttest_rel(xa, ya)
+        row.update(
+            test="paired_t",
+            statistic=float(result.statistic),
+            p_unc=float(result.pvalue),
+            reason=f"differences normal (Shapiro-Wilk p={_fmt_p(p_shapiro)} >= {alpha:g}): paired t-test",
+        )
+    else:
+        statistic, p, note = _wilcoxon(d)
+        row.update(
+            test="wilcoxon",
+            statistic=statistic,
+            p_unc=p,
+            reason=(
+                f"differences not normal (Shapiro-Wilk p={_fmt_p(p_shapiro)} < {alpha:g}): "
+                f"Wilcoxon signed-rank, {note}"
+            ),
+        )
+    return pd.DataFrame([row], columns=list(PAIRED_TEST_COLUMNS))
+
+
+def bh_correct(p: Sequence[float] | np.ndarray | pd.Series) -> np.ndarray:
+    """Benjamini-Hochberg adjusted p-values (false discovery rate; Sections IV-A, V-A).
+
+    With the ``m`` finite p-values sorted, :math:`p_{(1)} \\le \\dots \\le p_{(m)}`,
+
+    .. math:: \\tilde p_{(i)} = \\min\\Big(1, \\min_{j \\ge i} \\frac{m}{j} p_{(j)}\\Big),
+
+    which is monotone in ``p`` and equals
+    ``statsmodels.stats.multitest.multipletests(p, method="fdr_bh")[1]``
+    (Benjamini and Hochberg, 1995). NaN entries are not counted in ``m`` and
+    stay NaN in the output, which has the input's shape and order.
+
+    Examples
+    --------
+    >>> bh_correct([0.01, 0.04, 0.03]).round(3).tolist()
+    [0.03, 0.04, 0.04]
+    """
+    values = np.asarray(p, dtype=float)
+    flat = values.ravel()
+    out = np.full(flat.shape, np.nan)
+    finite = np.isfinite(flat)
+    if np.any(np.isinf(flat)):
+        raise AnalysisError("p-values must be finite or NaN, got an infinite value")
+    chosen = flat[finite]
+    if np.any((chosen < 0.0) | (chosen > 1.0)):
+        raise AnalysisError(
+            f"p-values must lie in [0, 1], got {chosen[(chosen < 0) | (chosen > 1)]}"
+        )
+    m = chosen.size
+    if m:
+        order = np.argsort(chosen, kind="stable")
+        scaled = chosen[order] * m / np.arange(1, m + 1)
+        adjusted = np.minimum.accumulate(scaled[::-1])[::-1]
+        result = np.empty(m)
+        result[order] = np.minimum(adjusted, 1.0)
+        out[finite] = result
+    return out.reshape(values.shape)
+
+
+_REQUIRED_STUDY1 = ("participant", "trajectory", "condition")
+
+
+def _participant_means(rows: pd.DataFrame, model: str, metric: str) -> pd.Series:
+    chosen = rows.loc[rows["condition"] == model, ["participant", metric]]
+    return chosen.groupby("participant", sort=True)[metric].mean()
+
+
+def study1_paired_tests(metrics: pd.DataFrame, *, alpha: float = 0.05) -> pd.DataFrame:
+    """Static vs dynamic model comparisons of study 1 (Section IV-A).
+
+    Rows of ``metrics`` whose ``condition`` is one of the six models are used.
+    For each trajectory (in :func:`analysis.columns.trajectory_sort_key`
+    order), each metric of :data:`analysis.columns.METRICS_STUDY1` and each
+    pair (S1, D1), (S2, D2), (S3, D3) with at least one of its two models
+    present at that trajectory, the metric is averaged over repetitions
+    within each participant (NaN values ignored), the two models are paired
+    by participant, and :func:`paired_test` runs with x = static and
+    y = dynamic. ``p_bh`` is :func:`bh_correct` over the pairs of that
+    trajectory and metric; ``significant`` is ``p_bh < alpha``.
+
+    Pass one actuator's rows at a time: rows are grouped by trajectory only,
+    so small- and large-pouch trials of the same trajectory in one table
+    would be averaged together.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns :data:`analysis.columns.STUDY1_COLUMNS`; rows ordered by
+        trajectory, then metric, then pair. Degenerate comparisons have
+        ``test`` "none" and say why in ``reason``; they never raise.
+    """
+    missing = [c for c in (*_REQUIRED_STUDY1, *METRICS_STUDY1) if c not in metrics.columns]
+    if missing:
+        raise AnalysisError(f"metrics table lacks column(s) {missing} needed for study 1")
+    models = {m for pair in STUDY1_PAIRS for m in pair}
+    study1 = metrics.loc[metrics["condition"].isin(models)]
+    rows: list[dict[str, object]] = []
+    trajectories = sorted(study1["trajectory"].astype(str).unique(), key=trajectory_sort_key)
+    for trajectory in trajectories:
+        at = study1.loc[study1["trajectory"].astype(str) == trajectory]
+        present = set(at["condition"])
+        for metric in METRICS_STUDY1:
+            family: list[dict[str, object]] = []
+            for static_model, dynamic_model in STUDY1_PAIRS:
+                if static_model not in present and dynamic_model not in present:
+                    continue
+                static = _participant_means(at, static_model, metric)
+                dynamic = _participant_means(at, dynamic_model, metric)
+                paired = pd.concat([static.rename("x"), dynamic.rename("y")], axis=1, sort=True)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", DegenerateInputWarning)
+                    test = paired_test(paired["x"], paired["y"], alpha=alpha).iloc[0]
+                row = {
+                    "trajectory": trajectory,
+                    "metric": metric,
+                    "pair": pair_label(static_model, dynamic_model),
+                    "static_model": static_model,
+                    "dynamic_model": dynamic_model,
+                    **test.to_dict(),
+                }
+                row["mean_static"] = row.pop("mean_x")
+                row["mean_dynamic"] = row.pop("mean_y")
+                family.append(row)
+            adjusted = bh_correct([float(r["p_unc"]) for r in family])
+            for row, p_bh in zip(family, adjusted, strict=True):
+                row["p_bh"] = float(p_bh)
+                row["significant"] = bool(p_bh < alpha)
+            rows.extend(family)
+    table = pd.DataFrame(rows, columns=list(STUDY1_COLUMNS))
+    return table.astype({"n": int, "n_dropped": int, "significant": bool})
