@@ -267,11 +267,11 @@ class _SessionExecution:
         step = ExcitationStep(exc.duration_s, exc.u_at, reference)
         outcome = self.runner.run(record, step, self._limiter(), segments=exc.segments, keep_signals=True)
         try:
-            result = identify(outcome.t_s, outcome.u_kpa, outcome.theta_deg, exc.segments)
+            result = identify(outcome.t_s, outcome.u_kpa, outcome.theta_deg, exc.segments, n_loops=block.loops)
         except IdentificationError as error:
             self.observer.message(f"identification failed: {error}")
             self._abort_record(record, f"identification failed: {error} (recording kept in {outcome.record.folder})")
-        model_file = result.to_model_file(outcome.record.files.get("kin.tsv", ""))
+        model_file = result.to_model_file(outcome.record.files["kin.tsv"])
         path = self.store.path / MODELS_FILE
         path.parent.mkdir(exist_ok=True)
         payload = model_file.model_dump_json(indent=2).encode()

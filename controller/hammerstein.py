@@ -1,0 +1,150 @@
+"""The identified Hammerstein model u -> N(u) -> P(z) -> theta and its inverse F(z) (Section III).
+
+A :class:`HammersteinModel` bundles one of the six study-1 models (Section
+IV-A): the static map N (S1 linear spring, S2 polynomial, S3 Preisach), for
+D1-D3 the linear dynamics P(z) of Eq. 15 and the approximate inverse F(z) of
+Eq. 16-18, and the figures of its fit. S1-S3 have no P(z): their dynamics are
+the identity with unit DC gain (the gain split between N and P is not
+identifiable, so the static map carries all of the gain; the identified P(z)
+of D1-D3 is normalised to unit DC gain for the same reason, see
+:func:`controller.identify.identify`).
+
+:func:`load_models` and :func:`models_to_file` convert to and from the JSON
+contract :class:`data_schema.model_file.ModelFile`; a round trip gives models
+whose outputs are bit-for-bit identical.
+"""
+from __future__ import annotations
+
+__all__ = ["HammersteinModel", "load_models", "models_to_file"]
+
+import datetime as _dt
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pydantic import ValidationError
+
+from data_schema.channels import MODEL_NAMES
+from data_schema.model_file import InputRange, ModelEntry, ModelFile
+
+from .errors import ModelError
+from .lti import DiscreteTF
+from .static_maps import StaticMap
+
+
+@dataclass
+class HammersteinModel:
+    """One identified model: static map N, optional P(z) and F(z), fit figures.
+
+    ``plant`` and ``inverse`` are both given for D1-D3 and both None for
+    S1-S3 (P = 1). ``fit`` holds the :class:`~data_schema.model_file.FitFigures`
+    fields as a plain dict.
+    """
+
+    name: str
+    static: StaticMap
+    plant: DiscreteTF | None = None
+    inverse: DiscreteTF | None = None
+    fit: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.name not in MODEL_NAMES:
+            raise ModelError(f"model name {self.name!r} is not one of {list(MODEL_NAMES)}")
+        if self.is_dynamic:
+            if self.plant is None or self.inverse is None:
+                raise ModelError(f"model {self.name} is dynamic and needs both a plant P(z) and an inverse F(z)")
+            if self.plant.dt != self.inverse.dt:
+                raise ModelError(
+                    f"model {self.name}: plant dt {self.plant.dt} differs from inverse dt {self.inverse.dt}"
+                )
+        elif self.plant is not None or self.inverse is not None:
+            raise ModelError(f"model {self.name} is static: plant and inverse must be None")
+
+    @property
+    def is_dynamic(self) -> bool:
+        """True for D1-D3 (Hammerstein with dynamics), False for S1-S3."""
+        return self.name.startswith("D")
+
+    def predict(self, u_kpa: np.ndarray) -> np.ndarray:
+        """Forward model theta = P(N(u)) over a sequence, from a reset static-map memory.
+
+        P(z) starts in the steady state of the first mapped input (the
+        recording starts at rest), i.e. ``v0 + P(v - v0)`` with unit-DC P.
+        S models return N(u).
+        """
+        self.static.reset()
+        try:
+            v = np.asarray(self.static.forward_array(np.asarray(u_kpa, dtype=float)), dtype=float)
+        finally:
+            self.static.reset()
+        if self.plant is None or v.size == 0:
+            return v
+        v0 = float(v[0])
+        return v0 * self.plant.dc_gain() + self.plant.simulate(v - v0)
+
+    def to_entry(self) -> dict[str, Any]:
+        """The :class:`~data_schema.model_file.ModelEntry` payload (plain dict)."""
+        entry: dict[str, Any] = {
+            "name": self.name,
+            "static": self.static.to_dict(),
+            "lti": None,
+            "inverse": None,
+            "fit": dict(self.fit),
+        }
+        if self.plant is not None and self.inverse is not None:
+            entry["lti"] = {"num": list(self.plant.num), "den": list(self.plant.den), "dt": self.plant.dt}
+            entry["inverse"] = {"num": list(self.inverse.num), "den": list(self.inverse.den)}
+        return entry
+
+    @classmethod
+    def from_entry(cls, entry: ModelEntry | Mapping[str, Any]) -> HammersteinModel:
+        """Rebuild from a model-file entry (validated here when given as a dict)."""
+        if not isinstance(entry, ModelEntry):
+            try:
+                entry = ModelEntry.model_validate(dict(entry))
+            except ValidationError as error:
+                raise ModelError(f"invalid model entry: {error.errors()[0]['msg']}") from error
+        static = StaticMap.from_dict(dict(entry.static))
+        plant = inverse = None
+        if entry.lti is not None and entry.inverse is not None:
+            dt = entry.lti.dt
+            plant = DiscreteTF(entry.lti.num, entry.lti.den, dt)
+            inverse = DiscreteTF(entry.inverse.num, entry.inverse.den, dt)
+        fit = entry.fit.model_dump(exclude_none=True)
+        return cls(entry.name, static, plant, inverse, fit)
+
+
+def load_models(model_file: ModelFile) -> dict[str, HammersteinModel]:
+    """All models of a file, by name in S1..D3 order."""
+    return {name: HammersteinModel.from_entry(model_file.models[name]) for name in MODEL_NAMES}
+
+
+def models_to_file(
+    models: Mapping[str, HammersteinModel],
+    *,
+    source_sha256: str,
+    dt_s: float,
+    u_range_kpa: tuple[float, float],
+    created_at: str | None = None,
+) -> ModelFile:
+    """Pack the six models into a :class:`~data_schema.model_file.ModelFile`.
+
+    Invalid content (missing model, bad hash, wrong dt) raises :class:`ModelError`.
+    """
+    if created_at is None:
+        created_at = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    try:
+        return ModelFile(
+            created_at=created_at,
+            source_sha256=source_sha256,
+            dt_s=dt_s,
+            input_range=InputRange(u_min_kpa=u_range_kpa[0], u_max_kpa=u_range_kpa[1]),
+            models={name: ModelEntry.model_validate(m.to_entry()) for name, m in models.items()},
+        )
+    except ValidationError as error:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: {e['msg']}" for e in error.errors()
+        )
+        raise ModelError(f"cannot build the model file: {problems}") from error
+

@@ -1,0 +1,369 @@
+"""Identification entry point: one calibration recording -> the six models S1-D3 (Sections III-B, III-C, IV-A).
+
+:func:`identify` takes the 140 s calibration recording (four concentric
+loops then a 60 s chirp, Section III-B) and its segments exactly as the
+runner writes them in ``trial.json``, and returns an
+:class:`IdentificationResult`:
+
+1. the loops give the static maps S1 (linear spring), S2 (polynomial) and
+   S3 (Preisach / Everett), :func:`controller.static_maps.fit_static_maps`;
+2. for each static map the recorded input is run through the map (memory
+   carried from the start of the first loop to the end of the chirp) and
+   P(z) of Eq. 15 is fitted by output error on the chirp (Eq. 13), giving
+   D1-D3 (each static map with its own P);
+3. F(z) of Eq. 16-18 is fitted to each P(z).
+
+Gain split. The static maps are fitted on quasi-static loops and carry the
+whole static gain; the split of gain between N and P is not identifiable, so
+the identified P(z) is normalised to unit DC gain (its fitted DC gain is kept
+as the fit figure ``p_dc_gain``) and S1-S3 have P = 1 (identity with unit DC
+gain). F(z) therefore inverts dynamics only, as its unity DC gain intends.
+
+Initial conditions on the chirp. The chirp follows the last loop, which ends
+slowly at 0 kPa, so the plant starts at rest under the first mapped input
+``v0`` (as :func:`~controller.lti.fit_output_error` assumes); the stored
+model predicts ``v0 + P(v - v0)``.
+
+Fit figures (``FitFigures`` of :mod:`data_schema.model_file`): on the chirp,
+``nrmse = rms(e) / std(theta)`` and ``vaf_percent = 100 (1 - var(e) /
+var(theta))`` of the stored model's prediction; ``loops_nrmse`` the same for
+the static map on the loops; for S3/D3 ``everett_error_percent`` per loop,
+the RMS reconstruction error in percent of the major loop's output range.
+
+Bad data raises :class:`~controller.errors.IdentificationError` whose
+message names the segment; nothing half-fitted is returned.
+"""
+from __future__ import annotations
+
+__all__ = ["FIT_TABLE_COLUMNS", "FitTrace", "IdentificationResult", "identify", "nrmse_vaf"]
+
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from data_schema.channels import MODEL_NAMES
+from data_schema.model_file import ModelFile
+
+from .errors import IdentificationError, ModelError
+from .hammerstein import HammersteinModel, models_to_file
+from .inverse import fit_inverse
+from .lti import DiscreteTF, fit_output_error
+from .stability import StabilityReport, stability_margin
+from .static_maps import StaticMap, fit_static_maps
+
+_LOOP_NAME = re.compile(r"^loop([1-9][0-9]*)$")
+
+FIT_TABLE_COLUMNS: tuple[str, ...] = (
+    "model",
+    "static_map",
+    "nrmse",
+    "vaf_percent",
+    "loops_nrmse",
+    "everett_error_percent",
+    "p_dc_gain",
+    "p_poles",
+    "f_dc_gain",
+)
+
+
+def nrmse_vaf(y: np.ndarray, y_hat: np.ndarray) -> tuple[float, float]:
+    """``(rms(e) / std(y), 100 (1 - var(e) / var(y)))`` with ``e = y - y_hat``."""
+    e = np.asarray(y, dtype=float) - np.asarray(y_hat, dtype=float)
+    var_y = float(np.var(y))
+    nrmse = float(np.sqrt(np.mean(e**2) / var_y))
+    vaf = float(100.0 * (1.0 - np.var(e) / var_y))
+    return nrmse, vaf
+
+
+@dataclass(frozen=True)
+class _Span:
+    name: str
+    i0: int
+    i1: int
+
+
+@dataclass
+class FitTrace:
+    """Data behind the fit plots: measured loops/chirp and every model's prediction."""
+
+    loop_names: list[str]
+    loop_u_kpa: list[np.ndarray]
+    loop_theta_deg: list[np.ndarray]
+    loop_pred_deg: dict[str, list[np.ndarray]]
+    chirp_t_s: np.ndarray
+    chirp_u_kpa: np.ndarray
+    chirp_theta_deg: np.ndarray
+    chirp_pred_deg: dict[str, np.ndarray]
+
+
+@dataclass
+class IdentificationResult:
+    """The six identified models with their fit figures and the data to plot them."""
+
+    models: dict[str, HammersteinModel]
+    dt_s: float
+    u_range_kpa: tuple[float, float]
+    trace: FitTrace = field(repr=False)
+
+    def fit_table(self) -> pd.DataFrame:
+        """One row per model, columns :data:`FIT_TABLE_COLUMNS`.
+
+        ``everett_error_percent`` is the worst loop (S3/D3, NaN otherwise);
+        ``p_poles`` a tuple of the complex poles of P(z) (empty for S models,
+        whose P is 1); ``p_dc_gain`` the fitted DC gain before normalisation;
+        ``f_dc_gain`` the DC gain of F(z) (NaN for S models).
+        """
+        rows = []
+        for name in MODEL_NAMES:
+            m = self.models[name]
+            everett = m.fit.get("everett_error_percent")
+            rows.append(
+                {
+                    "model": name,
+                    "static_map": m.static.name,
+                    "nrmse": m.fit["nrmse"],
+                    "vaf_percent": m.fit["vaf_percent"],
+                    "loops_nrmse": m.fit["loops_nrmse"],
+                    "everett_error_percent": max(everett.values()) if everett else float("nan"),
+                    "p_dc_gain": m.fit.get("p_dc_gain", float("nan")),
+                    "p_poles": tuple(complex(p) for p in m.plant.poles()) if m.plant is not None else (),
+                    "f_dc_gain": m.inverse.dc_gain() if m.inverse is not None else float("nan"),
+                }
+            )
+        return pd.DataFrame(rows, columns=list(FIT_TABLE_COLUMNS))
+
+    def to_model_file(self, source_sha256: str, created_at: str | None = None) -> ModelFile:
+        """The JSON contract of all six models (``source_sha256``: of the recording)."""
+        return models_to_file(
+            self.models,
+            source_sha256=source_sha256,
+            dt_s=self.dt_s,
+            u_range_kpa=self.u_range_kpa,
+            created_at=created_at,
+        )
+
+    def plot(self, out_dir: str | Path) -> list[Path]:
+        """Fit plots (PNG): loops with S1-S3, chirp measured vs predicted. Returns the paths."""
+        from .fit_plots import write_fit_plots
+
+        return write_fit_plots(self.trace, Path(out_dir))
+
+    def stability(self, alpha: float, **kwargs: Any) -> StabilityReport:
+        """Eq. 8 margin for the ``dynamic`` condition, lambda estimated from the D3 chirp NRMSE."""
+        return stability_margin(alpha, fit_nrmse=self.models["D3"].fit["nrmse"], **kwargs)
+
+
+def _recording(t_s: Any, u_kpa: Any, theta_deg: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    try:
+        t = np.asarray(t_s, dtype=float).ravel()
+        u = np.asarray(u_kpa, dtype=float).ravel()
+        y = np.asarray(theta_deg, dtype=float).ravel()
+    except (TypeError, ValueError) as error:
+        raise IdentificationError(f"t_s, u_kpa and theta_deg must be numeric arrays ({error})", "recording") from error
+    if not t.size == u.size == y.size:
+        raise IdentificationError(
+            f"t_s, u_kpa and theta_deg differ in length ({t.size}, {u.size}, {y.size})", "recording"
+        )
+    if t.size < 3:
+        raise IdentificationError(f"only {t.size} samples", "recording")
+    if not np.all(np.isfinite(t)):
+        raise IdentificationError("t_s has non-finite values", "recording")
+    dts = np.diff(t)
+    if np.any(dts <= 0):
+        i = int(np.argmax(dts <= 0))
+        raise IdentificationError(f"t_s is not strictly increasing at t = {t[i]:.3f} s", "recording")
+    # nominal sample time: the median interval, rounded to 12 significant digits
+    # (sample times k * dt carry floating-point noise in the last digits)
+    return t, u, y, float(f"{float(np.median(dts)):.12g}")
+
+
+def _segments(
+    segments: Sequence[Mapping[str, Any]], t: np.ndarray, dt: float, n_loops: int | None
+) -> tuple[list[_Span], _Span]:
+    """Index spans of loop1..loopN and the chirp; checks presence, order, overlap and bounds."""
+    found: dict[str, tuple[float, float]] = {}
+    for k, seg in enumerate(segments):
+        try:
+            name = str(seg["name"])
+            t0, t1 = float(seg["t_start_s"]), float(seg["t_end_s"])
+        except (KeyError, TypeError, ValueError) as error:
+            raise IdentificationError(
+                f"segment #{k} needs 'name', 't_start_s' and 't_end_s' ({error})", "recording"
+            ) from error
+        if name != "chirp" and not _LOOP_NAME.match(name):
+            continue
+        if name in found:
+            raise IdentificationError("segment is listed more than once", name)
+        if not (np.isfinite(t0) and np.isfinite(t1)) or not t0 < t1:
+            raise IdentificationError(f"segment times {t0} .. {t1} s are not an increasing finite span", name)
+        found[name] = (t0, t1)
+    loop_numbers = sorted(int(_LOOP_NAME.match(n).group(1)) for n in found if n != "chirp")
+    expected = n_loops if n_loops is not None else max(loop_numbers + [4])
+    for i in range(1, expected + 1):
+        if f"loop{i}" not in found:
+            raise IdentificationError("segment missing from the recording's segments", f"loop{i}")
+    extra = [f"loop{i}" for i in loop_numbers if i > expected]
+    if extra:
+        raise IdentificationError(f"segment not expected: the calibration has {expected} loops", extra[0])
+    if "chirp" not in found:
+        raise IdentificationError("segment missing from the recording's segments", "chirp")
+
+    tol = 0.5 * dt
+    lo, hi = float(t[0]), float(t[-1]) + dt
+    for name, (t0, t1) in found.items():
+        if t0 < lo - tol or t1 > hi + tol:
+            raise IdentificationError(
+                f"segment {t0:.2f} .. {t1:.2f} s lies outside the recording ({lo:.2f} .. {hi:.2f} s)", name
+            )
+    ordered = sorted(found.items(), key=lambda item: item[1][0])
+    for (prev, (_, p1)), (name, (t0, _)) in zip(ordered, ordered[1:], strict=False):
+        if t0 < p1 - tol:
+            raise IdentificationError(
+                f"segment starts at {t0:.2f} s, before {prev} ends ({p1:.2f} s): they overlap", name
+            )
+
+    eps = 1e-6 * dt
+
+    def span(name: str) -> _Span:
+        t0, t1 = found[name]
+        i0 = int(np.searchsorted(t, t0 - eps, side="left"))
+        i1 = int(np.searchsorted(t, t1 - eps, side="left"))
+        return _Span(name, i0, i1)
+
+    return [span(f"loop{i}") for i in range(1, expected + 1)], span("chirp")
+
+
+def _check_finite(u: np.ndarray, y: np.ndarray, spans: list[_Span], i_first: int, i_last: int) -> None:
+    bad = ~(np.isfinite(u[i_first:i_last]) & np.isfinite(y[i_first:i_last]))
+    if not np.any(bad):
+        return
+    i = i_first + int(np.argmax(bad))
+    where = next((s.name for s in spans if s.i0 <= i < s.i1), "recording")
+    raise IdentificationError(f"non-finite input or angle (NaN/inf) at sample {i}", where)
+
+
+def _copy(static: StaticMap) -> StaticMap:
+    return StaticMap.from_dict(static.to_dict())
+
+
+def _fit_plant(
+    v: np.ndarray, y: np.ndarray, dt: float, static_name: str
+) -> tuple[DiscreteTF, np.ndarray, dict[str, Any]]:
+    """P(z) by output error on the chirp (Eq. 13, 15), normalised to unit DC gain.
+
+    :func:`~controller.lti.fit_output_error` starts the plant at rest under
+    the first mapped input ``v0``. Returns the normalised P, the stored
+    model's chirp prediction ``v0 + P(v - v0)`` and the fit extras.
+    """
+    oe = fit_output_error(v, y, dt, segment="chirp")
+    gain = float(oe.tf.dc_gain())
+    if not np.isfinite(gain) or gain <= 0.0:
+        raise IdentificationError(
+            f"P(z) fitted after the {static_name} map has DC gain {gain:.3g}: the map and the chirp "
+            "response disagree (sign or scale)",
+            "chirp",
+        )
+    plant = DiscreteTF([b / gain for b in oe.tf.num], oe.tf.den, dt)
+    v0 = float(v[0])
+    pred = v0 + plant.simulate(v - v0)
+    extras = {"p_dc_gain": gain, "oe_converged": bool(oe.converged), "oe_iterations": int(oe.n_iter)}
+    return plant, pred, extras
+
+
+def identify(
+    t_s: Any,
+    u_kpa: Any,
+    theta_deg: Any,
+    segments: Sequence[Mapping[str, Any]],
+    *,
+    n_loops: int | None = None,
+) -> IdentificationResult:
+    """Identify S1-S3 and D1-D3 from one calibration recording (Sections III-B, III-C, IV-A).
+
+    ``segments``: ``[{"name": "loop1".."loop4" | "chirp", "t_start_s", "t_end_s"}, ...]``
+    (half-open spans in the recording's time base; other names are ignored).
+    ``n_loops``: how many loops the calibration ran (default: as many as are
+    named, at least 4). Raises :class:`IdentificationError` naming the segment.
+    """
+    t, u, y, dt = _recording(t_s, u_kpa, theta_deg)
+    loop_spans, chirp = _segments(segments, t, dt, n_loops)
+    spans = [*loop_spans, chirp]
+    i_first = min(s.i0 for s in spans)
+    i_last = max(s.i1 for s in spans)
+    _check_finite(u, y, spans, i_first, i_last)
+
+    loops = [(u[s.i0 : s.i1], y[s.i0 : s.i1]) for s in loop_spans]
+    statics = fit_static_maps(loops)
+
+    y_loops = np.concatenate([lt for _, lt in loops])
+    major = loops[0][1]
+    major_range = float(np.max(major) - np.min(major))
+    yc = y[chirp.i0 : chirp.i1]
+
+    models: dict[str, HammersteinModel] = {}
+    loop_pred: dict[str, list[np.ndarray]] = {}
+    chirp_pred: dict[str, np.ndarray] = {}
+    dynamic: dict[str, HammersteinModel] = {}
+    for k in (1, 2, 3):
+        s_name, d_name = f"S{k}", f"D{k}"
+        static = statics[s_name]
+        static.reset()
+        v_all = np.asarray(static.forward_array(u[i_first:i_last]), dtype=float)
+        static.reset()
+        preds = [v_all[s.i0 - i_first : s.i1 - i_first] for s in loop_spans]
+        vc = v_all[chirp.i0 - i_first : chirp.i1 - i_first]
+        loops_nrmse, _ = nrmse_vaf(y_loops, np.concatenate(preds))
+        everett = None
+        if static.name == "preisach":
+            everett = {
+                s.name: float(100.0 * np.sqrt(np.mean((lt - p) ** 2)) / major_range)
+                for s, (_, lt), p in zip(loop_spans, loops, preds, strict=True)
+            }
+        plant, pred, extras = _fit_plant(vc, yc, dt, static.name)
+        try:
+            inv = fit_inverse(plant)
+        except ModelError as error:
+            raise IdentificationError(
+                f"no inverse F(z) for the P(z) after the {static.name} map: {error}", "chirp"
+            ) from error
+        s_nrmse, s_vaf = nrmse_vaf(yc, vc)
+        s_fit: dict[str, Any] = {"nrmse": s_nrmse, "vaf_percent": s_vaf, "loops_nrmse": loops_nrmse}
+        if everett is not None:
+            s_fit["everett_error_percent"] = everett
+        models[s_name] = HammersteinModel(s_name, static, None, None, s_fit)
+        loop_pred[s_name] = preds
+        chirp_pred[s_name] = vc
+        d_nrmse, d_vaf = nrmse_vaf(yc, pred)
+        d_fit = {
+            **s_fit,
+            "nrmse": d_nrmse,
+            "vaf_percent": d_vaf,
+            **extras,
+            "inverse_weighted_error": float(inv.weighted_error),
+        }
+        dynamic[d_name] = HammersteinModel(d_name, _copy(static), plant, inv.tf, d_fit)
+        chirp_pred[d_name] = pred
+    models.update(dynamic)
+
+    loop_u = np.concatenate([lu for lu, _ in loops])
+    trace = FitTrace(
+        loop_names=[s.name for s in loop_spans],
+        loop_u_kpa=[lu for lu, _ in loops],
+        loop_theta_deg=[lt for _, lt in loops],
+        loop_pred_deg=loop_pred,
+        chirp_t_s=t[chirp.i0 : chirp.i1],
+        chirp_u_kpa=u[chirp.i0 : chirp.i1],
+        chirp_theta_deg=yc,
+        chirp_pred_deg=chirp_pred,
+    )
+    return IdentificationResult(
+        models={name: models[name] for name in MODEL_NAMES},
+        dt_s=dt,
+        u_range_kpa=(float(np.min(loop_u)), float(np.max(loop_u))),
+        trace=trace,
+    )

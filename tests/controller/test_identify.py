@@ -1,0 +1,294 @@
+"""identify() on a known Hammerstein system (controller/identify.py, hammerstein.py).
+
+The system is generated here: a genuine discrete Preisach model (relay
+hysterons on a grid, alpha >= beta, demagnetised start, Gaussian weights
+near the diagonal, plus a reversible linear part) followed by a second-order
+P(z) with complex poles of a 2 Hz, zeta = 0.7 system and one real zero, unit
+DC gain; driven by the shared calibration excitation (140 s at 100 Hz) with
+30 dB white measurement noise on the angle. References: the true P(z) (its
+frequency response by direct evaluation), scipy.signal.lfilter.
+"""
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from controller.errors import IdentificationError
+from controller.excitation import calibration_excitation
+from controller.hammerstein import HammersteinModel, load_models
+from controller.identify import FIT_TABLE_COLUMNS, identify
+from controller.laws import LAW_NAMES, make_law
+from data_schema.channels import MODEL_NAMES
+from data_schema.model_file import ModelFile
+
+DT = 0.01
+MAX_FLEX_KPA, MAX_EXT_KPA = 60.0, 45.0
+SHA = "0123456789abcdef" * 4
+
+
+def preisach_system(u_kpa: np.ndarray, n_grid: int = 24, span_deg: float = 30.0) -> np.ndarray:
+    scale = max(MAX_FLEX_KPA, MAX_EXT_KPA)
+    x = np.asarray(u_kpa, dtype=float) / scale
+    levels = np.linspace(-1.0, 1.0, n_grid)
+    a, b = np.meshgrid(levels, levels, indexing="ij")
+    keep = a >= b
+    alpha, beta = a[keep], b[keep]
+    weight = np.exp(-((alpha - beta) / 0.5) ** 2) * (1.0 + 0.3 * (alpha + beta))
+    weight /= weight.sum()
+    state = np.where(alpha + beta < 0.0, 1.0, -1.0)
+    out = np.empty(x.size)
+    for i, xi in enumerate(x):
+        state[xi >= alpha] = 1.0
+        state[xi <= beta] = -1.0
+        out[i] = 0.6 * float(weight @ state) + 0.4 * xi
+    return span_deg * out
+
+
+def true_plant() -> tuple[list[float], list[float]]:
+    wn, zeta = 2.0 * np.pi * 2.0, 0.7
+    p = np.exp((-zeta * wn + 1j * wn * np.sqrt(1 - zeta**2)) * DT)
+    a = [1.0, -2.0 * p.real, abs(p) ** 2]
+    b0 = sum(a) / 1.3
+    return [b0, 0.3 * b0], a
+
+
+def simulate(u: np.ndarray, seed: int = 0) -> np.ndarray:
+    b, a = true_plant()
+    clean = signal.lfilter(b, a, preisach_system(u))
+    noise = np.random.default_rng(seed).normal(scale=np.std(clean) * 10 ** (-30 / 20), size=u.size)
+    return clean + noise
+
+
+@pytest.fixture(scope="module")
+def recording():
+    exc = calibration_excitation(MAX_FLEX_KPA, MAX_EXT_KPA, DT)
+    return exc, exc.t_s, exc.u_kpa, simulate(exc.u_kpa)
+
+
+@pytest.fixture(scope="module")
+def result(recording):
+    exc, t, u, y = recording
+    return identify(t, u, y, exc.segments)
+
+
+def test_all_six_models_come_back_with_their_parts(result):
+    assert list(result.models) == list(MODEL_NAMES)
+    kinds = {"1": "linear", "2": "polynomial", "3": "preisach"}
+    for name, model in result.models.items():
+        assert isinstance(model, HammersteinModel) and model.name == name
+        assert model.static.name == kinds[name[1]]
+        assert (model.plant is None) == (model.inverse is None) == name.startswith("S")
+    # D_k carries its own copy of S_k's static map: same parameters, separate memory
+    for k in "123":
+        s, d = result.models[f"S{k}"], result.models[f"D{k}"]
+        assert d.static is not s.static and d.static.to_dict() == s.static.to_dict()
+    assert result.dt_s == pytest.approx(DT)
+    assert result.u_range_kpa == pytest.approx((-MAX_EXT_KPA, MAX_FLEX_KPA), rel=1e-3)
+
+
+def test_dynamic_models_predict_the_chirp_better_than_static_ones(result):
+    fit = {name: m.fit for name, m in result.models.items()}
+    for k in "123":
+        assert fit[f"D{k}"]["nrmse"] < fit[f"S{k}"]["nrmse"]
+    assert fit["D3"]["nrmse"] < 0.5 * fit["S3"]["nrmse"]
+    assert fit["D3"]["nrmse"] < 0.2  # 30 dB noise alone gives about 0.03
+    assert fit["D3"]["vaf_percent"] > 95.0
+    # the figures are those of the stored model: recompute from its own prediction
+    # (static-map memory from the first loop on, P(z) at rest at the chirp start)
+    trace, d3 = result.trace, result.models["D3"]
+    static = type(d3.static).from_dict(d3.static.to_dict())
+    v = static.forward_array(np.r_[np.concatenate(trace.loop_u_kpa), trace.chirp_u_kpa])
+    vc = v[-trace.chirp_u_kpa.size :]
+    pred_chirp = vc[0] + signal.lfilter(d3.plant.num, d3.plant.den, vc - vc[0])
+    e = trace.chirp_theta_deg - pred_chirp
+    assert fit["D3"]["nrmse"] == pytest.approx(np.sqrt(np.mean(e**2)) / np.std(trace.chirp_theta_deg), rel=1e-9)
+
+
+def test_identified_plant_matches_the_true_dynamics(result):
+    b, a = true_plant()
+    f = np.linspace(0.05, 3.0, 60)
+    _, h_true = signal.freqz(b, a, worN=f, fs=1 / DT)
+    h_true = h_true / (sum(b) / sum(a))
+    h = result.models["D3"].plant.freqresp(f)
+    assert result.models["D3"].plant.dc_gain() == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(np.abs(h), np.abs(h_true), rtol=0.05)
+    np.testing.assert_allclose(np.angle(h, deg=True), np.angle(h_true, deg=True), atol=6.0)
+    assert result.models["D3"].fit["p_dc_gain"] == pytest.approx(1.0, abs=0.1)
+
+
+def test_inverse_filters_have_unit_dc_gain_and_stable_poles(result):
+    for name in ("D1", "D2", "D3"):
+        inv = result.models[name].inverse
+        assert inv.dc_gain() == pytest.approx(1.0, abs=1e-12)
+        assert np.max(np.abs(inv.poles())) < 1.0
+        assert result.models[name].plant.is_stable()
+
+
+def test_fit_table_has_one_row_per_model_and_the_documented_columns(result):
+    table = result.fit_table()
+    assert tuple(table.columns) == FIT_TABLE_COLUMNS
+    assert list(table["model"]) == list(MODEL_NAMES)
+    assert list(table["static_map"]) == ["linear", "polynomial", "preisach"] * 2
+    rows = table.set_index("model")
+    assert math.isnan(rows.loc["S1", "f_dc_gain"]) and rows.loc["D2", "f_dc_gain"] == pytest.approx(1.0)
+    assert rows.loc["S2", "p_poles"] == () and len(rows.loc["D1", "p_poles"]) == 2
+    assert all(abs(p) < 1 for p in rows.loc["D3", "p_poles"])
+    everett = result.models["S3"].fit["everett_error_percent"]
+    assert set(everett) == {"loop1", "loop2", "loop3", "loop4"}
+    assert rows.loc["S3", "everett_error_percent"] == max(everett.values())
+    assert math.isnan(rows.loc["D2", "everett_error_percent"])
+    # Everett reconstruction of the minor loops within 3 % of the output range (noise ~1 %)
+    assert max(everett[f"loop{k}"] for k in (2, 3, 4)) < 3.0
+
+
+def _random_history(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * DT
+    target = 18.0 * np.sin(2 * np.pi * 0.3 * t) * np.sin(2 * np.pi * 0.05 * t)
+    theta = target + signal.lfilter([0.05], [1, -0.95], rng.normal(scale=4.0, size=n))
+    return theta, target
+
+
+def _law_trace(law, theta, target) -> np.ndarray:
+    out = np.empty((theta.size, 4))
+    for i, (th, tg) in enumerate(zip(theta.tolist(), target.tolist(), strict=True)):
+        out[i, 0] = law.step(th, tg, i * DT)
+        out[i, 1:] = law.signals
+    return out
+
+
+def test_model_file_round_trip_gives_identical_law_outputs(result):
+    model_file = result.to_model_file(SHA, created_at="2026-01-01T00:00:00+00:00")
+    loaded = load_models(ModelFile.from_json(model_file.to_json()))
+    assert loaded["D3"].fit == result.models["D3"].fit
+    theta, target = _random_history(20_000, seed=3)
+    settings = dict(alpha=0.3, lpv_gamma=0.83, lpv_lower_deg=5.0, lpv_upper_deg=10.0, u_range_kpa=result.u_range_kpa)
+    for name in LAW_NAMES:
+        before = _law_trace(make_law(name, result.models, **settings), theta, target)
+        after = _law_trace(make_law(name, loaded, **settings), theta, target)
+        np.testing.assert_array_equal(after, before, err_msg=name)
+    u = 40.0 * np.sin(2 * np.pi * 0.2 * np.arange(5000) * DT)
+    for name in MODEL_NAMES:
+        np.testing.assert_array_equal(loaded[name].predict(u), result.models[name].predict(u), err_msg=name)
+
+
+def test_model_file_carries_range_sample_time_and_source(result):
+    mf = result.to_model_file(SHA)
+    assert mf.source_sha256 == SHA and mf.dt_s == result.dt_s
+    assert (mf.input_range.u_min_kpa, mf.input_range.u_max_kpa) == result.u_range_kpa
+    assert mf.models["S1"].lti is None and mf.models["D1"].lti.dt == result.dt_s
+    assert mf.models["D3"].fit.everett_error_percent is not None
+
+
+def test_stability_report_uses_the_d3_fit(result):
+    nrmse = result.models["D3"].fit["nrmse"]
+    report = result.stability(0.3)
+    assert report.lam == pytest.approx(1.0 - nrmse)
+    assert report.margin == pytest.approx(0.3 - nrmse)
+    assert report.stable is (0.3 - nrmse >= 0)
+    assert result.stability(nrmse / 2).stable is False
+
+
+def test_plot_writes_png_files(result, tmp_path):
+    paths = result.plot(tmp_path / "plots")
+    assert [p.name for p in paths] == ["fit_loops.png", "fit_chirp.png"]
+    for p in paths:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# --- bad input: every case raises IdentificationError naming the segment -------------------
+
+def _case(recording, name):
+    exc, t, u, y = recording
+    t, u, y, segs = t.copy(), u.copy(), y.copy(), copy.deepcopy(exc.segments)
+    seg = {s["name"]: s for s in segs}
+    sl = {s["name"]: exc.segment_slice(s["name"]) for s in segs}
+    if name == "too_short_chirp":
+        seg["chirp"]["t_end_s"] = seg["chirp"]["t_start_s"] + 1.0
+    elif name == "too_short_loop":
+        seg["loop2"]["t_end_s"] = seg["loop2"]["t_start_s"] + 0.3
+    elif name == "nan_loop":
+        y[sl["loop3"].start + 500] = np.nan
+    elif name == "inf_chirp":
+        u[sl["chirp"].start + 100] = np.inf
+    elif name == "never_reverses":
+        n = sl["loop2"].stop - sl["loop2"].start
+        u[sl["loop2"]] = np.linspace(-30.0, 40.0, n)
+        y[sl["loop2"]] = np.linspace(-15.0, 20.0, n)
+    elif name == "flat":
+        y[sl["loop1"]] = 3.0
+    elif name == "not_nested":
+        seg["loop2"]["t_start_s"], seg["loop3"]["t_start_s"] = seg["loop3"]["t_start_s"], seg["loop2"]["t_start_s"]
+        seg["loop2"]["t_end_s"], seg["loop3"]["t_end_s"] = seg["loop3"]["t_end_s"], seg["loop2"]["t_end_s"]
+    elif name == "chirp_slow":
+        tc = t[sl["chirp"]] - t[sl["chirp"]][0]
+        u[sl["chirp"]] = 25.0 * np.sin(2 * np.pi * 0.2 * tc)
+        y = simulate(u)
+    elif name == "missing_loop":
+        segs = [s for s in segs if s["name"] != "loop3"]
+    elif name == "missing_chirp":
+        segs = [s for s in segs if s["name"] != "chirp"]
+    elif name == "overlap":
+        seg["loop2"]["t_start_s"] -= 1.0
+    elif name == "outside":
+        seg["chirp"]["t_end_s"] += 10.0
+    elif name == "chirp_inverted":
+        yc = y[sl["chirp"]]
+        y[sl["chirp"]] = 2 * yc.mean() - yc
+    elif name == "duplicate":
+        segs.append(dict(seg["loop4"]))
+    return t, u, y, segs
+
+
+BAD_CASES = [
+    ("too_short_chirp", "chirp", "too short"),
+    ("too_short_loop", "loop2", "too few samples"),
+    ("nan_loop", "loop3", "non-finite"),
+    ("inf_chirp", "chirp", "non-finite"),
+    ("never_reverses", "loop2", "never reverses"),
+    ("flat", "loop1", "flat"),
+    ("not_nested", "loop3", "not nested"),
+    ("chirp_slow", "chirp", "no excitation above 1 Hz"),
+    ("missing_loop", "loop3", "segment missing"),
+    ("missing_chirp", "chirp", "segment missing"),
+    ("overlap", "loop2", "overlap"),
+    ("outside", "chirp", "outside the recording"),
+    ("duplicate", "loop4", "more than once"),
+    ("chirp_inverted", "chirp", "disagree (sign or scale)"),
+]
+
+
+@pytest.mark.parametrize(("case", "segment", "needle"), BAD_CASES, ids=[c[0] for c in BAD_CASES])
+def test_bad_input_raises_identification_error_naming_the_segment(recording, case, segment, needle):
+    t, u, y, segs = _case(recording, case)
+    with pytest.raises(IdentificationError) as info:
+        identify(t, u, y, segs)
+    assert info.value.segment == segment
+    message = str(info.value)
+    assert message.startswith(f"{segment}: ")
+    assert needle in message
+
+
+def test_recording_level_errors():
+    t = np.arange(100) * DT
+    with pytest.raises(IdentificationError, match="recording: t_s, u_kpa and theta_deg differ in length"):
+        identify(t, np.zeros(99), np.zeros(100), [])
+    bad_t = t.copy()
+    bad_t[50] = bad_t[49]
+    with pytest.raises(IdentificationError, match="recording: t_s is not strictly increasing"):
+        identify(bad_t, np.zeros(100), np.zeros(100), [])
+
+
+def test_loop_count_follows_n_loops():
+    exc = calibration_excitation(MAX_FLEX_KPA, MAX_EXT_KPA, DT, loops=3)
+    y = simulate(exc.u_kpa, seed=1)
+    with pytest.raises(IdentificationError, match="loop4: segment missing"):
+        identify(exc.t_s, exc.u_kpa, y, exc.segments)
+    result = identify(exc.t_s, exc.u_kpa, y, exc.segments, n_loops=3)
+    assert set(result.models["S3"].fit["everett_error_percent"]) == {"loop1", "loop2", "loop3"}
+    with pytest.raises(IdentificationError, match="loop3: segment not expected"):
+        identify(exc.t_s, exc.u_kpa, y, exc.segments, n_loops=2)

@@ -1,0 +1,134 @@
+"""``studyrunner fit`` (studyrunner/cli/fit.py) and its library (studyrunner/calibration_io.py).
+
+The calibration trial folder is written here from a known Hammerstein system:
+a play-operator hysteresis (backlash of half-width 6 kPa, plus a reversible
+part) followed by a second-order P(z) (2 Hz, zeta 0.7, unit DC gain), driven
+by the shared calibration excitation with 30 dB noise on the angle.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import signal
+
+from controller.excitation import calibration_excitation
+from data_schema.channels import MODEL_NAMES
+from data_schema.model_file import read_model_file
+from studyrunner.calibration_io import read_calibration_trial
+from studyrunner.cli.main import main
+from studyrunner.errors import SessionStoreError
+
+DT = 0.01
+
+
+def _system(u: np.ndarray, seed: int = 0) -> np.ndarray:
+    state, v = 0.0, np.empty(u.size)
+    for i, ui in enumerate(u.tolist()):
+        state = min(max(state, ui - 6.0), ui + 6.0)
+        v[i] = 0.35 * state + 0.1 * ui
+    wn, zeta = 2 * np.pi * 2.0, 0.7
+    p = np.exp((-zeta * wn + 1j * wn * np.sqrt(1 - zeta**2)) * DT)
+    a = [1.0, -2 * p.real, abs(p) ** 2]
+    b = [sum(a) / 1.2, 0.2 * sum(a) / 1.2]
+    clean = signal.lfilter(b, a, v)
+    return clean + np.random.default_rng(seed).normal(scale=np.std(clean) * 10 ** (-1.5), size=u.size)
+
+
+def _write_trial(folder, *, break_loop3: bool = False, drop_column: str | None = None):
+    exc = calibration_excitation(50.0, 40.0, DT)
+    theta = _system(exc.u_kpa)
+    if break_loop3:
+        theta[exc.segment_slice("loop3")][100] = np.nan
+    folder.mkdir(parents=True)
+    kin = pd.DataFrame({"t": exc.t_s, "seq": np.arange(exc.t_s.size), "target_deg": np.nan,
+                        "theta_deg": theta, "u_kpa": exc.u_kpa})
+    if drop_column:
+        kin = kin.drop(columns=[drop_column])
+    kin.to_csv(folder / "kin.tsv", sep="\t", index=False)
+    sidecar = {"status": "complete", "reference": {"kind": "calibration", "loops": 4}, "segments": exc.segments}
+    (folder / "trial.json").write_text(json.dumps(sidecar), encoding="utf-8")
+    return folder
+
+
+@pytest.fixture(scope="module")
+def good_trial(tmp_path_factory):
+    return _write_trial(tmp_path_factory.mktemp("session") / "trials" / "002_calib_calibration")
+
+
+def test_read_calibration_trial_returns_streams_segments_and_hash(good_trial):
+    rec = read_calibration_trial(good_trial)
+    assert rec.t_s.size == rec.u_kpa.size == rec.theta_deg.size == 14_000
+    assert [s["name"] for s in rec.segments] == ["loop1", "loop2", "loop3", "loop4", "chirp"]
+    assert rec.sha256 == hashlib.sha256((good_trial / "kin.tsv").read_bytes()).hexdigest()
+    assert rec.n_loops == 4
+
+
+def test_fit_writes_model_file_and_prints_the_table(good_trial, tmp_path, capsys):
+    out = tmp_path / "models" / "model.json"
+    plots = tmp_path / "plots"
+    code = main(["fit", str(good_trial), "--out", str(out), "--plots", str(plots)])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    model_file = read_model_file(out)
+    assert set(model_file.models) == set(MODEL_NAMES)
+    assert model_file.source_sha256 == hashlib.sha256((good_trial / "kin.tsv").read_bytes()).hexdigest()
+    assert model_file.dt_s == DT
+    lines = captured.out.splitlines()
+    header = lines[0].split()
+    assert header[:4] == ["model", "static_map", "nrmse", "vaf_percent"] and "p_poles" in header
+    assert [line.split()[0] for line in lines[1:7]] == list(MODEL_NAMES)
+    assert f"wrote {out}" in captured.out
+    assert sorted(p.name for p in plots.iterdir()) == ["fit_chirp.png", "fit_loops.png"]
+    # the table printed is the file's figures
+    d3 = next(line for line in lines if line.split()[:1] == ["D3"])
+    assert f"{model_file.models['D3'].fit.nrmse:.4f}" in d3
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        ({"break_loop3": True}, "loop3: non-finite"),
+        ({"drop_column": "theta_deg"}, "missing column(s) ['theta_deg']"),
+    ],
+)
+def test_bad_data_gives_one_stderr_line_exit_2_and_no_file(tmp_path, capsys, kwargs, needle):
+    trial = _write_trial(tmp_path / "trial", **kwargs)
+    out = tmp_path / "model.json"
+    code = main(["fit", str(trial), "--out", str(out), "--plots", str(tmp_path / "plots")])
+    captured = capsys.readouterr()
+    assert code == 2
+    assert captured.out == ""
+    err_lines = captured.err.strip().splitlines()
+    assert len(err_lines) == 1 and err_lines[0].startswith("studyrunner fit: error: ")
+    assert needle in err_lines[0]
+    assert not out.exists()
+    assert not (tmp_path / "plots").exists()
+
+
+def test_missing_folder_content_is_a_store_error(tmp_path, capsys):
+    with pytest.raises(SessionStoreError, match="kin.tsv: not found"):
+        read_calibration_trial(tmp_path)
+    assert main(["fit", str(tmp_path), "--out", str(tmp_path / "m.json")]) == 2
+    assert "not found" in capsys.readouterr().err
+
+
+def test_trial_json_without_segments_is_rejected(good_trial, tmp_path):
+    folder = tmp_path / "t"
+    folder.mkdir()
+    (folder / "kin.tsv").write_bytes((good_trial / "kin.tsv").read_bytes())
+    (folder / "trial.json").write_text(json.dumps({"status": "complete"}), encoding="utf-8")
+    with pytest.raises(SessionStoreError, match="has no 'segments' list"):
+        read_calibration_trial(folder)
+
+
+def test_installed_entry_point_knows_the_command():
+    done = subprocess.run([sys.executable, "-m", "studyrunner", "fit", "--help"], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0
+    assert "--out" in done.stdout and "TRIAL_DIR" in done.stdout
