@@ -258,22 +258,38 @@ class EverettMap:
                 ext.append(self._x)
                 yv.append(yp)
                 self._desc = False
+            wiped = None
             while len(ext) > 2 and y >= yv[-2]:
+                wiped = ext[-2]
                 del ext[-2:]
                 del yv[-2:]
             m = ext[-1]
             x = self._solve_column(m, y - yv[-1], m, ext[-2] if len(ext) > 2 else self.x_hi)
+            if wiped is not None and x < wiped:  # rounding: predict(x) must wipe the same pairs
+                x = wiped
+            while len(ext) > 2 and x >= ext[-2]:  # and the same rule on x as predict()
+                del ext[-2:]
+                del yv[-2:]
+            m = ext[-1]
             self._y = yv[-1] + self._e(x, m)
         else:
             if not self._desc:
                 ext.append(self._x)
                 yv.append(yp)
                 self._desc = True
+            wiped = None
             while len(ext) > 2 and y <= yv[-2]:
+                wiped = ext[-2]
                 del ext[-2:]
                 del yv[-2:]
             big = ext[-1]
             x = self._solve_row(big, yv[-1] - y, ext[-2] if len(ext) > 2 else self.x_lo, big)
+            if wiped is not None and x > wiped:
+                x = wiped
+            while len(ext) > 2 and x <= ext[-2]:
+                del ext[-2:]
+                del yv[-2:]
+            big = ext[-1]
             self._y = yv[-1] - self._e(big, x)
         self._x = x
         return x
