@@ -13,6 +13,7 @@ __all__ = [
     "RigFaultError",
     "UnknownBackendError",
     "EMGError",
+    "RigConfigError",
 ]
 
 
@@ -42,3 +43,7 @@ class UnknownBackendError(HardwareError, LookupError):
 
 class EMGError(HardwareError):
     """The EMG source failed (connection lost, counter jump, overflow)."""
+
+
+class RigConfigError(HardwareError, ValueError):
+    """A backend was given an unknown option or an invalid value (options, fault kinds, tasks)."""
