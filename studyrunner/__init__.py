@@ -1,7 +1,14 @@
 """Orchestration: CLI, trial planning, fixed-rate loop, step executors, session store."""
 from importlib.metadata import PackageNotFoundError, version
 
-from .errors import PlanError, SafetyError, SessionExistsError, SessionStoreError, StudyRunnerError, TrialAborted
+from .errors import (
+    PlanError,
+    SafetyError,
+    SessionExistsError,
+    SessionStoreError,
+    StudyRunnerError,
+    TrialAborted,
+)
 
 try:
     __version__ = version("exosuit-studyrunner")

@@ -280,7 +280,8 @@ class _SessionExecution:
         self.models_sha256 = hashlib.sha256(payload).hexdigest()
         self.store.update(models_file=MODELS_FILE, models_sha256=self.models_sha256)
         self.models = result.models
-        self.observer.message("identified models:\n" + result.fit_table().to_string(index=False))
+        table = result.fit_table()[["model", "static_map", "nrmse", "vaf_percent", "everett_error_percent"]]
+        self.observer.message("identified models:\n" + table.to_string(index=False, float_format="%.3f"))
         self.store.log_event("models_identified", f"{len(result.models)} models, {len(plots)} plots",
                              trial_index=record.index)
 

@@ -1,0 +1,103 @@
+"""Whole-session speed: a study-2 dry run on virtual time, and tick lateness on the wall clock.
+
+Part 1 dry-runs ``protocols/study2_assistance.yaml`` for one simulated
+participant on virtual time and prints simulated time / wall time (issue
+target: at least 60x real time).
+
+Part 2 runs one 60 s assisted-tracking trial (dynamic control, 40 deg/s) with
+``--realtime`` pacing, after a short calibration, and prints that trial's tick
+lateness (p50, p99, max) and overruns next to a bare sleep-then-spin loop at
+the same rate measured right after in the same process. The shared virtual
+machines stall a process now and then, which no code avoids, so the bare
+loop is the floor. No assertions: figures only.
+
+    python benchmarks/bench_session.py [--skip-realtime] [--trial-s 60]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_loop import bare_loop  # noqa: E402
+
+from studyrunner.session import RunOptions, start_session  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _simulated_seconds(session: Path) -> float:
+    manifest = json.loads((session / "session.json").read_text())
+    total = 0.0
+    for rec in manifest["trials"]:
+        sidecar = json.loads((session / rec["folder"] / "trial.json").read_text())
+        total += (sidecar.get("duration_s") or 0.0) + rec["details"].get("rest_after_s", 0.0)
+    return total
+
+
+def virtual_time_run(workdir: Path) -> None:
+    start = time.perf_counter()
+    outcome = start_session(ROOT / "protocols" / "study2_assistance.yaml", "B01",
+                            RunOptions(data_dir=workdir / "virtual", dry_run=True, display=False))
+    wall = time.perf_counter() - start
+    sim = _simulated_seconds(outcome.path)
+    print("Part 1: study-2 dry run on virtual time (1 participant)")
+    print(f"  status {outcome.status}, {outcome.trials_complete} trials")
+    print(f"  simulated {sim:8.1f} s   wall {wall:6.1f} s   ratio {sim / wall:6.1f}x real time")
+
+
+def realtime_run(workdir: Path, trial_s: float) -> None:
+    protocol = {
+        "study_id": "bench_realtime", "version": "1", "rig": {"springs": True},
+        "emg": {"rate_hz": 1037},
+        "blocks": [
+            {"id": "range", "kind": "pressure_range", "ceiling_kpa": 150, "ramp_rate_kpa_s": 50},
+            {"id": "cal", "kind": "calibration", "loop_period_s": 8, "chirp_duration_s": 30},
+            {"id": "track", "kind": "assisted_tracking", "amplitude_deg": 20,
+             "speeds": [{"speed_dps": 40, "duration_s": trial_s}], "conditions": ["dynamic"],
+             "trials_per_condition": 1},
+        ],
+    }
+    path = workdir / "bench_realtime.yaml"
+    path.write_text(yaml.safe_dump(protocol, sort_keys=False))
+    print(f"Part 2: wall clock (--realtime), one {trial_s:.0f} s dynamic-control trial with EMG "
+          "(about 2 minutes with the calibration before it)")
+    outcome = start_session(path, "B02", RunOptions(data_dir=workdir / "realtime", dry_run=True,
+                                                    realtime=True, display=False))
+    manifest = json.loads((outcome.path / "session.json").read_text())
+    track = next(r for r in manifest["trials"] if r["kind"] == "assisted_tracking")
+    sidecar = json.loads((outcome.path / track["folder"] / "trial.json").read_text())
+    timing = sidecar["loop_timing"]
+    n = int(round(trial_s * sidecar["loop_rate_hz"]))
+    bare_late, bare_over = bare_loop(sidecar["loop_rate_hz"], n, 0.002)
+    b50, b99 = np.percentile(bare_late, [50, 99])
+    print(f"  {'':<22}{'p50 (ms)':>10}{'p99 (ms)':>10}{'max (ms)':>10}{'overruns':>10}{'ticks':>8}")
+    print(f"  {'runner trial':<22}{timing['lateness_p50_s'] * 1e3:>10.3f}{timing['lateness_p99_s'] * 1e3:>10.3f}"
+          f"{timing['lateness_max_s'] * 1e3:>10.3f}{timing['overruns']:>10d}{timing['ticks']:>8d}")
+    print(f"  {'bare sleep+spin loop':<22}{b50 * 1e3:>10.3f}{b99 * 1e3:>10.3f}{bare_late.max() * 1e3:>10.3f}"
+          f"{bare_over:>10d}{n:>8d}")
+    print(f"  p99 ratio runner/floor: {timing['lateness_p99_s'] / b99:.2f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--skip-realtime", action="store_true")
+    parser.add_argument("--trial-s", type=float, default=60.0)
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        workdir = Path(tmp)
+        virtual_time_run(workdir)
+        if not args.skip_realtime:
+            realtime_run(workdir, args.trial_s)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
