@@ -1,5 +1,13 @@
 """Contracts shared by every package: protocols, sessions, trials, models, channels."""
-from .channels import CONDITIONS, EMG_UNIT, KIN_COLUMNS, KIN_UNITS, LAW_SIGNAL_COLUMNS, MODEL_NAMES, MUSCLES
+from .channels import (
+    CONDITIONS,
+    EMG_UNIT,
+    KIN_COLUMNS,
+    KIN_UNITS,
+    LAW_SIGNAL_COLUMNS,
+    MODEL_NAMES,
+    MUSCLES,
+)
 from .errors import ProtocolError, ProtocolIssue, SchemaError
 from .protocol import Protocol
 from .rig import ParticipantTask, RigFlag, RigSample, split_signed_pressure

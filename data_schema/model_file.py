@@ -71,43 +71,38 @@ class InputRange(StrictModel):
         return self
 
 
-class LTIEntry(StrictModel):
+class _Coefficients(StrictModel):
+    """Numerator and denominator in powers of z^-1; finite, monic denominator."""
+
+    num: list[float]
+    den: list[float]
+
+    @field_validator("num", "den")
+    @classmethod
+    def _finite(cls, value: list[float], info: Any) -> list[float]:
+        return _finite_list(value, info.field_name)
+
+    @field_validator("den")
+    @classmethod
+    def _monic(cls, value: list[float]) -> list[float]:
+        if value[0] != 1.0:
+            raise ValueError(f"den[0] must be 1, got {value[0]}")
+        return value
+
+
+class LTIEntry(_Coefficients):
     """P(z) = (b0 + b1 z^-1) / (1 + a1 z^-1 + a2 z^-2), Eq. 15."""
 
     num: list[float] = Field(min_length=2, max_length=2)
     den: list[float] = Field(min_length=3, max_length=3)
     dt: Annotated[float, Field(gt=0, allow_inf_nan=False)]
 
-    @field_validator("num", "den")
-    @classmethod
-    def _finite(cls, value: list[float], info: Any) -> list[float]:
-        return _finite_list(value, info.field_name)
 
-    @field_validator("den")
-    @classmethod
-    def _monic(cls, value: list[float]) -> list[float]:
-        if value[0] != 1.0:
-            raise ValueError(f"den[0] must be 1, got {value[0]}")
-        return value
-
-
-class InverseEntry(StrictModel):
+class InverseEntry(_Coefficients):
     """F(z) = (c0 + c1 z^-1 + c2 z^-2) / (1 + d1 z^-1 + d2 z^-2), Eq. 16; dt is the P(z) one."""
 
     num: list[float] = Field(min_length=3, max_length=3)
     den: list[float] = Field(min_length=3, max_length=3)
-
-    @field_validator("num", "den")
-    @classmethod
-    def _finite(cls, value: list[float], info: Any) -> list[float]:
-        return _finite_list(value, info.field_name)
-
-    @field_validator("den")
-    @classmethod
-    def _monic(cls, value: list[float]) -> list[float]:
-        if value[0] != 1.0:
-            raise ValueError(f"den[0] must be 1, got {value[0]}")
-        return value
 
 
 class FitFigures(StrictModel):

@@ -50,7 +50,7 @@ class RigSample:
         return bool(self.flags & RigFlag.faults()) or not math.isfinite(self.theta_deg)
 
 
-class ParticipantTask(str, enum.Enum):
+class ParticipantTask(enum.StrEnum):
     """What the participant is asked to do; the simulated person obeys it.
 
     The real rig ignores it (a real person reads the screen and the operator).

@@ -1,5 +1,14 @@
 """The world: rig and EMG interfaces and their backends (simulated, serial, Trigno)."""
-from .base import EMGSource, Rig, emg_backends, make_emg, make_rig, register_emg, register_rig, rig_backends
+from .base import (
+    EMGSource,
+    Rig,
+    emg_backends,
+    make_emg,
+    make_rig,
+    register_emg,
+    register_rig,
+    rig_backends,
+)
 from .errors import (
     EMGError,
     HardwareError,

@@ -158,6 +158,7 @@ class Rig(ABC):
 
         The real rig ignores it; the simulated participant follows it.
         """
+        return None
 
     def _require_open(self) -> None:
         if not self._is_open:
@@ -178,6 +179,7 @@ class Rig(ABC):
 
     def _close_internal(self) -> None:
         """Release the transport (default: nothing to release)."""
+        return None
 
 
 class EMGSource(ABC):
@@ -232,6 +234,7 @@ class EMGSource(ABC):
 
     def _stop_internal(self) -> None:
         """Release the connection (default: nothing to release)."""
+        return None
 
 
 
