@@ -1,7 +1,14 @@
 """Error tree of the analysis package."""
 from __future__ import annotations
 
-__all__ = ["AnalysisError", "NoSessionsError", "StreamError"]
+__all__ = [
+    "AnalysisError",
+    "NoSessionsError",
+    "StreamError",
+    "UnsupportedSchemaError",
+    "SimulatedOnlyError",
+    "MissingMVCError",
+]
 
 
 class AnalysisError(ValueError):
@@ -14,3 +21,15 @@ class NoSessionsError(AnalysisError):
 
 class StreamError(AnalysisError):
     """A stream file (kin.tsv, emg.tsv, trial.json) is missing, truncated or malformed."""
+
+
+class UnsupportedSchemaError(StreamError):
+    """A session.json or trial.json has a ``schema_version`` this software does not understand."""
+
+
+class SimulatedOnlyError(NoSessionsError):
+    """Only simulated sessions were found and simulated data was not asked for."""
+
+
+class MissingMVCError(AnalysisError):
+    """No MVC value for a muscle, so its activation cannot be normalised (Section V-A)."""

@@ -1,0 +1,261 @@
+"""The per-trial metrics table: one row per tracking or reaching trial (Sections IV-A, V-A/V-B).
+
+Columns: ``ID_COLUMNS`` and ``METRIC_COLUMNS`` of :mod:`analysis.columns`, then ``TRACE_COLUMNS``:
+
+- ``nrmse``: RMSE of ``theta_deg`` against ``target_deg`` over the
+  reference's peak-to-peak amplitude ``2 * amplitude_deg`` (Section IV-A).
+- ``lag_norm``: delay at the cross-correlation peak over the period;
+  positive when the wrist lags (Section IV-A, Fig. 5).
+- ``torque_mean_abs_nm``: mean absolute interaction torque (Section V-B-2, Fig. 7a).
+- ``emg_<muscle>``: mean 300 ms RMS envelope of the 20-450 Hz band-passed EMG
+  as a fraction of the session's MVC (Section V-A, Fig. 7b).
+- ``tracking_rmse_deg``: RMSE of the angle against the shown target, degrees.
+- ``accel_mean_abs_deg_s2``: mean absolute Savitzky-Golay second derivative of
+  the encoder angle (smoothness score of Section V-B-1, Fig. 6).
+- ``finish_time_s``: time to reach all targets, from the trial's results (Fig. 8).
+
+Where a metric applies: ``nrmse``/``lag_norm`` to periodic tracking (sine,
+triangle); ``finish_time_s`` to reaching; ``tracking_rmse_deg`` and
+``accel_mean_abs_deg_s2`` to both; torque and EMG to every row that has the
+stream. Metrics that do not apply, or whose input is missing, are empty
+(NaN), never zero.
+
+Start transient: in tracking trials the first ``TRANSIENT_FRACTION`` (10 %)
+of the trial's duration is discarded for every metric, in every condition
+alike (the rig, the controller's filters and the participant settle; at
+0.1 Hz over 30 s this is 3 s, at 1 Hz over 10 s one period). Filters
+(EMG band-pass, acceleration) run over the whole trial and only the
+averaging skips the transient, so filter start-up does not leak in. Reaching
+trials are used whole: their finish time counts from the first target.
+
+Trial number: the repetition 1..n of a (study, participant, actuator,
+trajectory, condition) in the order the trials ran (session, then plan
+index), the learning-effect regressor of Section V-A.
+"""
+from __future__ import annotations
+
+__all__ = [
+    "TRANSIENT_FRACTION",
+    "TRACE_COLUMNS",
+    "TABLE_COLUMNS",
+    "MetricsTable",
+    "trajectory_name",
+    "reference_period_s",
+    "trial_metrics",
+    "metrics_table",
+]
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from data_schema.channels import MUSCLES
+
+from .columns import ID_COLUMNS, METRIC_COLUMNS, TRIAL_METRICS_COLUMNS
+from .errors import AnalysisError, MissingMVCError
+from .sessions import METRIC_KINDS, Exclusion, SessionData, TrialData, resolve_mvc
+from .signals import emg_envelope, mvc_fraction, nrmse, rmse, second_derivative, xcorr_lag_s
+
+TRANSIENT_FRACTION = 0.10
+"""Share of each tracking trial's duration discarded at the start, for every condition."""
+
+TRACE_COLUMNS: tuple[str, ...] = ("actuator", "trial_index", "source")
+"""Trailing columns: the session's actuator, the trial's plan index and the session folder."""
+TABLE_COLUMNS: tuple[str, ...] = (*TRIAL_METRICS_COLUMNS, *TRACE_COLUMNS)
+"""Columns of ``trial_metrics.csv``: :data:`analysis.columns.TRIAL_METRICS_COLUMNS` then the trace columns."""
+
+ProgressCallback = Callable[[str], None]
+"""``progress(message)``, e.g. ``"metrics 3/96 study/sub-01/ses-.../trials/003_..."``."""
+
+
+@dataclass
+class MetricsTable:
+    """The tidy table, what was left out of it, and a way back from a row to its trial."""
+
+    frame: pd.DataFrame
+    exclusions: list[Exclusion] = field(default_factory=list)
+    trials: dict[tuple[str, str, int], TrialData] = field(default_factory=dict)
+    """``(session rel path, participant, plan index)`` -> trial; the frame's ``source`` column holds the rel path."""
+    mvc_sources: dict[str, str] = field(default_factory=dict)
+    """Session rel path -> where its MVC values came from (or why there are none)."""
+
+    def to_pandas(self) -> pd.DataFrame:
+        return self.frame
+
+    def trial_for(self, row: pd.Series) -> TrialData:
+        return self.trials[(row["source"], row["participant"], int(row["trial_index"]))]
+
+
+def trajectory_name(trial: TrialData) -> str:
+    """``sine_<f:.1f>Hz``, ``triangle_<int speed>dps`` or ``reaching``."""
+    if trial.kind == "target_reaching":
+        return "reaching"
+    kind, value = _reference_shape(trial)
+    if kind == "sine":
+        return f"sine_{value:.1f}Hz"
+    if kind == "triangle":
+        return f"triangle_{int(round(value))}dps"
+    raise AnalysisError(f"trial {trial.sidecar.trial.index}: no sine or triangle reference to name")
+
+
+def reference_period_s(trial: TrialData) -> float:
+    """Period of the tracking reference: ``1 / f`` (sine) or ``4 A / v`` (triangle, Section V-A)."""
+    kind, value = _reference_shape(trial)
+    if kind == "sine":
+        return 1.0 / value
+    return 4.0 * _amplitude_deg(trial) / value
+
+
+def trial_metrics(trial: TrialData, mvc_mv: dict[str, float] | None) -> dict[str, float]:
+    """Every metric of one trial (NaN where it does not apply); see the module docstring."""
+    out = {name: math.nan for name in METRIC_COLUMNS}
+    kin = trial.kin()
+    t = kin["t"].to_numpy()
+    theta = kin["theta_deg"].to_numpy()
+    target = kin["target_deg"].to_numpy()
+    tracking = trial.kind in ("feedforward_tracking", "assisted_tracking")
+    t_from = t[0] + (TRANSIENT_FRACTION * (t[-1] - t[0]) if tracking else 0.0)
+    keep = t >= t_from
+    rate_hz = _rate(t)
+
+    if tracking:
+        ok = keep & np.isfinite(target)
+        if ok.sum() < 4:
+            raise AnalysisError("tracking trial has fewer than 4 samples with a target after the start transient")
+        period = reference_period_s(trial)
+        out["nrmse"] = nrmse(target[ok], theta[ok], 2.0 * _amplitude_deg(trial))
+        lag_s = xcorr_lag_s(target[ok], theta[ok], rate_hz, 0.5 * period)
+        out["lag_norm"] = lag_s / period
+        out["tracking_rmse_deg"] = rmse(target[ok], theta[ok])
+    elif trial.kind == "target_reaching":
+        ok = keep & np.isfinite(target)
+        if ok.any():
+            out["tracking_rmse_deg"] = rmse(target[ok], theta[ok])
+        finish = trial.sidecar.results.get("finish_time_s")
+        if isinstance(finish, int | float) and not isinstance(finish, bool) and math.isfinite(finish):
+            out["finish_time_s"] = float(finish)
+
+    accel = second_derivative(theta, rate_hz)
+    out["accel_mean_abs_deg_s2"] = float(np.mean(np.abs(accel[keep])))
+
+    torque = kin["torque_nm"].to_numpy()[keep]
+    torque = torque[np.isfinite(torque)]
+    if torque.size:
+        out["torque_mean_abs_nm"] = float(np.mean(np.abs(torque)))
+
+    loaded = trial.emg()
+    if loaded is not None and mvc_mv:
+        frame, emg_rate = loaded
+        muscles = [m for m in MUSCLES if m in frame.columns and m in mvc_mv]
+        if muscles:
+            env = emg_envelope(frame[muscles].to_numpy(), emg_rate)
+            t_emg = frame["t"].to_numpy()
+            window = t_emg >= t_from
+            if not window.any():
+                raise AnalysisError("emg.tsv has no samples after the start transient")
+            for i, muscle in enumerate(muscles):
+                out[f"emg_{muscle}"] = mvc_fraction(env[window, i], mvc_mv[muscle])
+    return out
+
+
+def metrics_table(sessions: list[SessionData], progress: ProgressCallback | None = None) -> MetricsTable:
+    """One row per complete tracking/reaching trial of ``sessions``, sorted by the ID columns.
+
+    A trial whose streams fail their checks, or whose metrics cannot be
+    computed, is left out and listed in ``exclusions`` with the reason; a
+    session without MVC keeps its rows with the EMG columns empty and is
+    listed too.
+    """
+    rows: list[dict] = []
+    result = MetricsTable(frame=pd.DataFrame())
+    todo = [(s, t) for s in sessions for t in s.trials_of(*METRIC_KINDS)]
+    mvc_by_session: dict[str, dict[str, float] | None] = {}
+    for session in sessions:
+        try:
+            values, source = resolve_mvc(session)
+            mvc_by_session[session.rel] = values
+            result.mvc_sources[session.rel] = source
+            missing = [m for m in MUSCLES if m not in values and any(t.has_emg() for t in session.trials)]
+            if missing:
+                result.exclusions.append(Exclusion(
+                    "metric", session.rel, f"no MVC for {', '.join(missing)}: those EMG columns are empty"))
+        except MissingMVCError as error:
+            mvc_by_session[session.rel] = None
+            has_emg = any(t.has_emg() for t in session.trials_of(*METRIC_KINDS))
+            result.mvc_sources[session.rel] = "none" if has_emg else "not needed (no EMG)"
+            if has_emg:
+                result.exclusions.append(Exclusion("metric", session.rel, str(error).split(": ", 1)[-1]))
+    for done, (session, trial) in enumerate(todo, start=1):
+        if progress is not None:
+            progress(f"metrics {done}/{len(todo)} {trial.rel}")
+        try:
+            values = trial_metrics(trial, mvc_by_session.get(session.rel))
+            trajectory = trajectory_name(trial)
+        except AnalysisError as error:
+            result.exclusions.append(Exclusion("trial", trial.rel, str(error)))
+            continue
+        planned = trial.sidecar.trial
+        rows.append({
+            "study": session.study_id,
+            "participant": session.participant_id,
+            "session": session.session_id,
+            "block": planned.block_id,
+            "trajectory": trajectory,
+            "condition": planned.condition or "",
+            "trial": 0,
+            "simulated": bool(session.simulated),
+            "actuator": session.actuator,
+            "trial_index": planned.index,
+            "source": session.rel,
+            **values,
+        })
+        result.trials[(session.rel, session.participant_id, planned.index)] = trial
+    frame = pd.DataFrame(rows, columns=list(TABLE_COLUMNS))
+    if not frame.empty:
+        frame = _number_trials(frame)
+        frame = frame.sort_values(list(ID_COLUMNS) + ["trial_index"], kind="mergesort").reset_index(drop=True)
+    result.frame = frame
+    return result
+
+
+def _number_trials(frame: pd.DataFrame) -> pd.DataFrame:
+    frame = frame.sort_values(["session", "trial_index"], kind="mergesort")
+    keys = ["study", "participant", "actuator", "trajectory", "condition"]
+    frame["trial"] = frame.groupby(keys, sort=False).cumcount() + 1
+    return frame
+
+
+def _reference_shape(trial: TrialData) -> tuple[str, float]:
+    ref = trial.sidecar.reference or {}
+    planned = trial.sidecar.trial
+    kind = ref.get("kind")
+    if kind == "sine" and _positive(ref.get("frequency_hz")):
+        return "sine", float(ref["frequency_hz"])
+    if kind == "triangle" and _positive(ref.get("speed_dps")):
+        return "triangle", float(ref["speed_dps"])
+    if planned.parameter_unit == "hz" and _positive(planned.parameter_value):
+        return "sine", float(planned.parameter_value)
+    if planned.parameter_unit == "dps" and _positive(planned.parameter_value):
+        return "triangle", float(planned.parameter_value)
+    raise AnalysisError(f"trial {planned.index}: trial.json gives no frequency or speed for its reference")
+
+
+def _amplitude_deg(trial: TrialData) -> float:
+    for source in (trial.sidecar.reference or {}, trial.sidecar.trial.details):
+        value = source.get("amplitude_deg")
+        if _positive(value):
+            return float(value)
+    raise AnalysisError(f"trial {trial.sidecar.trial.index}: trial.json gives no reference amplitude_deg")
+
+
+def _positive(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+
+
+def _rate(t: np.ndarray) -> float:
+    if t.size < 2:
+        raise AnalysisError("kin.tsv has fewer than two samples")
+    return float(1.0 / np.median(np.diff(t)))

@@ -1,0 +1,178 @@
+"""``analyze``: session folders in, the paper's tables, figures and a report out (Sections IV-V).
+
+Layout written under ``out_dir``::
+
+    tables/trial_metrics.csv          one row per tracking / reaching trial
+    tables/condition_summary.csv      mean +- SD over participants per condition and trajectory
+    tables/study1_paired_tests.csv    Section IV-A tests (analysis.stats)
+    tables/study2_models.csv          Section V-A mixed models (analysis.mixed)
+    tables/study2_contrasts.csv       Section V-B contrasts (analysis.mixed)
+    tables/replication.csv            published vs this study (shipped protocols only)
+    tables/summary.md, summary.tex    results in the shape of the paper's paragraphs
+    figures/<stem>.{csv,png,pdf}      Figs. 2b, 4b, 5-8
+    report.md                         links, versions, sessions included and excluded
+
+Study 1 and study 2 statistics run per (study, actuator): the paired tests
+would otherwise average small- and large-pouch trials of one trajectory.
+Re-running on the same input rewrites identical CSV bytes.
+"""
+from __future__ import annotations
+
+__all__ = ["AnalysisResult", "analyze"]
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from . import figures, trace_figures
+from .columns import STUDY1_COLUMNS, STUDY2_CONTRAST_COLUMNS, STUDY2_MODEL_COLUMNS
+from .errors import AnalysisError, NoSessionsError
+from .metrics import TABLE_COLUMNS, MetricsTable, metrics_table
+from .mixed import study2_tables
+from .published import REPLICATION_COLUMNS, SHIPPED_STUDIES, replication_table
+from .report import write_report
+from .sessions import Exclusion, SessionData, load_sessions
+from .stats import study1_paired_tests
+from .tables import condition_summary, study_rows, summary_latex, summary_markdown, write_csv
+
+ProgressCallback = Callable[[str], None]
+"""``progress(message)``: one short line per step (``"figure 3/12 Fig. 6 study2_assistance"``); the
+library never prints, the caller decides how to show it."""
+
+GROUP_COLUMNS = ["study", "actuator"]
+
+
+@dataclass
+class AnalysisResult:
+    """What ``analyze`` wrote and what it left out."""
+
+    out_dir: Path
+    report: Path
+    tables: dict[str, Path]
+    figures: list[Path]
+    sessions: list[SessionData]
+    exclusions: list[Exclusion]
+    metrics: pd.DataFrame
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def report_path(self) -> Path:
+        """Same as ``report`` (the name studyrunner's demo command uses)."""
+        return self.report
+
+
+def _per_group(rows: pd.DataFrame, function, columns: tuple[str, ...]) -> list[pd.DataFrame]:
+    """Run a statistics function per (study, actuator) and prefix those two columns."""
+    outputs: list[list[pd.DataFrame]] = []
+    for (study, actuator), group in rows.groupby(GROUP_COLUMNS, sort=True):
+        result = function(group.drop(columns=list(GROUP_COLUMNS) + ["trial_index", "source"]))
+        frames = list(result) if isinstance(result, tuple) else [result]
+        for frame in frames:
+            frame.insert(0, "actuator", actuator)
+            frame.insert(0, "study", study)
+        outputs.append(frames)
+    if not outputs:
+        return []
+    return [pd.concat([o[k] for o in outputs], ignore_index=True) for k in range(len(outputs[0]))]
+
+
+def _empty(columns: tuple[str, ...]) -> pd.DataFrame:
+    return pd.DataFrame(columns=[*GROUP_COLUMNS, *columns])
+
+
+def analyze(data_dir: Path | str, out_dir: Path | str, *, include_simulated: bool = False,
+            progress: ProgressCallback | None = None) -> AnalysisResult:
+    """Analyse every complete session under ``data_dir`` into ``out_dir`` (see the module docstring).
+
+    Raises :class:`~analysis.errors.NoSessionsError` (or its subclass
+    ``SimulatedOnlyError``) when nothing can be analysed, and
+    :class:`~analysis.errors.AnalysisError` when ``out_dir`` cannot be
+    written; everything skipped on the way is listed in ``report.md`` with
+    its reason.
+    """
+    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    try:
+        return _analyze(data_dir, out_dir, include_simulated, progress or (lambda message: None))
+    except OSError as error:
+        where = error.filename or out_dir
+        raise AnalysisError(f"cannot write results to {where}: {error.strerror or error}") from error
+
+
+def _analyze(data_dir: Path, out_dir: Path, include_simulated: bool, step: ProgressCallback) -> AnalysisResult:
+    step("sessions: searching")
+    sessions, exclusions = load_sessions(data_dir, include_simulated=include_simulated)
+    step(f"sessions: {len(sessions)} found")
+    table = metrics_table(sessions, progress=step)
+    exclusions = exclusions + table.exclusions
+    if table.frame.empty:
+        reasons = "; ".join(f"{e.path}: {e.reason}" for e in exclusions[:3]) or "no tracking or reaching trials"
+        raise NoSessionsError(f"no tracking or reaching trial under {data_dir} could be analysed: {reasons}")
+    metrics = table.frame
+    tables_dir, figures_dir = out_dir / "tables", out_dir / "figures"
+    written: dict[str, Path] = {}
+
+    step("statistics 1/2 study 1 paired tests")
+    written["trial_metrics"] = write_csv(metrics[list(TABLE_COLUMNS)], tables_dir / "trial_metrics.csv")
+    summary = condition_summary(metrics)
+    written["condition_summary"] = write_csv(summary, tables_dir / "condition_summary.csv")
+    study1 = _per_group(study_rows(metrics, 1), study1_paired_tests, STUDY1_COLUMNS)
+    tests1 = study1[0] if study1 else _empty(STUDY1_COLUMNS)
+    written["study1_paired_tests"] = write_csv(tests1, tables_dir / "study1_paired_tests.csv")
+    step("statistics 2/2 study 2 mixed models")
+    study2 = _per_group(study_rows(metrics, 2), study2_tables, STUDY2_MODEL_COLUMNS)
+    models2 = study2[0] if study2 else _empty(STUDY2_MODEL_COLUMNS)
+    contrasts2 = study2[1] if study2 else _empty(STUDY2_CONTRAST_COLUMNS)
+    written["study2_models"] = write_csv(models2, tables_dir / "study2_models.csv")
+    written["study2_contrasts"] = write_csv(contrasts2, tables_dir / "study2_contrasts.csv")
+    if set(SHIPPED_STUDIES) & set(metrics["study"]):
+        replication = replication_table(summary, contrasts2, models2)
+        written["replication"] = write_csv(replication[list(REPLICATION_COLUMNS)], tables_dir / "replication.csv")
+    else:
+        replication = None
+    written["summary_md"] = tables_dir / "summary.md"
+    written["summary_md"].write_text(summary_markdown(summary, tests1, models2, contrasts2), encoding="utf-8")
+    written["summary_tex"] = tables_dir / "summary.tex"
+    written["summary_tex"].write_text(summary_latex(summary, contrasts2), encoding="utf-8")
+
+    figure_paths, notes = _figures(table, sessions, summary, tests1, contrasts2, figures_dir, step)
+    step("report")
+    report = write_report(out_dir, data_dir=data_dir, sessions=sessions, exclusions=exclusions, tables=written,
+                          figures=figure_paths, notes=notes, metrics=metrics, replication=replication,
+                          include_simulated=include_simulated, mvc_sources=table.mvc_sources)
+    return AnalysisResult(out_dir=out_dir, report=report, tables=written, figures=figure_paths, sessions=sessions,
+                          exclusions=exclusions, metrics=metrics, notes=notes)
+
+
+def _figures(table: MetricsTable, sessions: list[SessionData], summary: pd.DataFrame, tests1: pd.DataFrame,
+             contrasts2: pd.DataFrame, out: Path,
+             step: ProgressCallback) -> tuple[list[Path], list[str]]:
+    metrics = table.frame
+    paths: list[Path] = []
+    notes: list[str] = []
+    studies1 = sorted(study_rows(metrics, 1)["study"].unique())
+    studies2 = sorted(study_rows(metrics, 2)["study"].unique())
+    jobs: list[tuple[str, Callable[[], list[Path]]]] = []
+    for study in studies1:
+        jobs.append((f"Fig. 5a {study}", lambda s=study: figures.fig5a_model_comparison(summary, tests1, out, s)))
+        jobs.append((f"Fig. 5b {study}", lambda s=study: figures.fig5b_pouch_comparison(summary, tests1, out, s)))
+    for study in studies2:
+        jobs.append((f"Fig. 6 {study}", lambda s=study: figures.fig6_acceleration(summary, contrasts2, out, s)))
+        jobs.append((f"Fig. 7 {study}", lambda s=study: figures.fig7_assistance_change(contrasts2, out, s)))
+        jobs.append((f"Fig. 7 examples {study}", lambda s=study: trace_figures.fig7_examples(table, sessions, out, s)))
+        jobs.append((f"Fig. 8 {study}", lambda s=study: figures.fig8_reaching(summary, contrasts2, out, s)))
+        jobs.append((f"Fig. 8a {study}", lambda s=study: trace_figures.fig8a_example(table, sessions, out, s)))
+    jobs.append(("Fig. 2b design study", lambda: figures.design_study(out)))
+    for k, (name, job) in enumerate(jobs):
+        step(f"figure {k + 1}/{len(jobs) + 1} {name}")
+        made = job()
+        if not made:
+            notes.append(f"{name}: not drawn (no data for it)")
+        paths += made
+    step(f"figure {len(jobs) + 1}/{len(jobs) + 1} calibration")
+    calibration, calibration_notes = trace_figures.calibration_figures(sessions, out)
+    paths += calibration
+    notes += calibration_notes
+    return paths, notes
+

@@ -1,0 +1,151 @@
+"""``report.md``: one page linking every table and figure, versions, inclusions and exclusions.
+
+Nothing here computes results; it describes what :func:`analysis.pipeline.analyze`
+wrote. The text carries no timestamp, so a re-run on the same data gives the
+same report.
+"""
+from __future__ import annotations
+
+__all__ = ["software_version", "write_report", "TABLE_SENTENCES", "figure_sentence"]
+
+import math
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+import pandas as pd
+
+from .metrics import TRANSIENT_FRACTION
+from .sessions import Exclusion, SessionData
+from .signals import ACCEL_WINDOW_S
+
+TABLE_SENTENCES: dict[str, str] = {
+    "trial_metrics": "One row per tracking or reaching trial with every metric (empty where a metric does not apply).",
+    "condition_summary": "Mean and SD over participants (trials averaged per participant first) per condition and trajectory.",
+    "study1_paired_tests": "Study 1 static vs dynamic model pairs: Shapiro-Wilk, then paired t or Wilcoxon, BH per trajectory (Section IV-A).",
+    "study2_models": "Study 2 linear mixed models per metric and trajectory, with the selection of interaction and trial terms (Section V-A).",
+    "study2_contrasts": "Study 2 pairwise condition contrasts with percent change vs no control and BH-adjusted p (Section V-B).",
+    "replication": "Each number published in Sections IV-B and V-B beside this study's estimate.",
+    "summary_md": "The results in the shape of the paper's results paragraphs (Markdown).",
+    "summary_tex": "The same summary as LaTeX tables (booktabs).",
+}
+
+_FIGURES: tuple[tuple[str, str], ...] = (
+    ("fig2b_", "Frequency-domain design study of the static and dynamic controllers, Eq. 10 (Fig. 2b)."),
+    ("fig5a_", "NRMSE and normalised lag per model and frequency, static/dynamic pairs marked (Fig. 5a)."),
+    ("fig5b_", "Models S3 and D3 on the small and the large pouch (Fig. 5b)."),
+    ("fig6_", "Mean absolute acceleration per condition at 8 deg/s, marks vs no control and between controllers (Fig. 6b)."),
+    ("fig7_example_", "A representative participant at {detail}: position, reference, pressure, torque and EMG envelopes (Fig. 7 example)."),
+    ("fig7_", "Change of interaction torque and per-muscle activation vs no control per speed (Fig. 7)."),
+    ("fig8a_example_", "A representative target-reaching trial with the dynamic controller (Fig. 8a)."),
+    ("fig8_", "Target reaching: change of torque and activation vs no control, and finish time (Fig. 8b-c)."),
+    ("calibration_", "Calibration loops (u vs theta) of {detail} (Fig. 4b)."),
+)
+
+
+def software_version() -> str:
+    """Installed version of the exosuit-studyrunner distribution (``0.0.0+source`` when not installed)."""
+    try:
+        return version("exosuit-studyrunner")
+    except PackageNotFoundError:
+        return "0.0.0+source"
+
+
+def figure_sentence(stem: str) -> str:
+    """One sentence saying what the figure ``stem`` shows."""
+    for prefix, sentence in _FIGURES:
+        if stem.startswith(prefix):
+            detail = stem[len(prefix):]
+            if prefix == "fig7_example_":
+                detail = detail.rsplit("_", 1)[-1]
+            elif prefix == "calibration_":
+                detail = "sub-" + detail.split("_sub-", 1)[-1].replace("_", ", ")
+            return sentence.format(detail=detail)
+    return "Figure."
+
+
+def _cell(text: object) -> str:
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def _fmt(value: object) -> str:
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return ""
+        return f"{value:.3g}"
+    return _cell(value)
+
+
+def write_report(out_dir: Path, *, data_dir: Path, sessions: list[SessionData], exclusions: list[Exclusion],
+                 tables: dict[str, Path], figures: list[Path], notes: list[str], metrics: pd.DataFrame,
+                 replication: pd.DataFrame | None, include_simulated: bool,
+                 mvc_sources: dict[str, str]) -> Path:
+    """Write ``out_dir/report.md`` and return its path."""
+    out_dir = Path(out_dir)
+    simulated = sum(s.simulated for s in sessions)
+    lines = [
+        "# Analysis report", "",
+        f"Software: exosuit-studyrunner {software_version()} (analysis). Data: `{data_dir}`. "
+        f"{len(sessions)} session(s) analysed ({simulated} simulated; simulated sessions "
+        f"{'included on request' if include_simulated else 'excluded'}), {len(metrics)} metric rows.",
+        "",
+        "Methods in brief: EMG band-pass 20-450 Hz (4th-order Butterworth, zero phase), 300 ms moving RMS, "
+        "normalised to the session's MVC (Section V-A); lag at the cross-correlation peak over the period, "
+        "NRMSE over the reference's peak-to-peak amplitude (Section IV-A); acceleration by a Savitzky-Golay "
+        f"second derivative over {ACCEL_WINDOW_S:g} s; the first {TRANSIENT_FRACTION:.0%} of every tracking "
+        "trial is discarded as start transient in every condition.",
+        "", "## Tables", "",
+    ]
+    for key, path in tables.items():
+        rel = path.relative_to(out_dir).as_posix()
+        lines.append(f"- [{rel}]({rel}): {TABLE_SENTENCES.get(key, 'Table.')}")
+    lines += ["", "## Figures", ""]
+    pngs = sorted(p for p in figures if p.suffix == ".png")
+    calibration = [p for p in pngs if p.stem.startswith("calibration_")]
+    for png in [p for p in pngs if p not in calibration]:
+        rel = png.relative_to(out_dir).as_posix()
+        stem = rel[: -len(".png")]
+        lines.append(f"- [{rel}]({rel}) ([pdf]({stem}.pdf), [data]({stem}.csv)): {figure_sentence(png.stem)}")
+    if calibration:
+        links = []
+        for png in calibration:
+            rel = png.relative_to(out_dir).as_posix()
+            stem = rel[: -len(".png")]
+            label = "sub-" + png.stem.split("_sub-", 1)[-1].replace("_", " ")
+            links.append(f"[{label}]({rel}) ([pdf]({stem}.pdf), [data]({stem}.csv))")
+        lines.append("- Calibration loops u vs theta per participant and session, with the identified static maps "
+                     "when the models file loads (Fig. 4b): " + "; ".join(links) + ".")
+    if not pngs:
+        lines.append("No figures were drawn.")
+    lines += ["", "## Sessions included", "",
+              "| study | participant | session | actuator | simulated | software | metric rows | MVC from |",
+              "|---|---|---|---|---|---|---|---|"]
+    counts = metrics.groupby("source").size() if not metrics.empty else pd.Series(dtype=int)
+    for session in sorted(sessions, key=lambda s: s.rel):
+        lines.append(
+            f"| {_cell(session.study_id)} | {_cell(session.participant_id)} | {_cell(session.session_id)} | "
+            f"{_cell(session.actuator)} | {session.simulated} | {_cell(session.manifest.software_version)} | "
+            f"{int(counts.get(session.rel, 0))} | {_cell(mvc_sources.get(session.rel, ''))} |")
+    lines += ["", "## Excluded, incomplete or partly analysed", ""]
+    if exclusions:
+        lines += ["| what | folder | reason |", "|---|---|---|"]
+        for item in sorted(exclusions, key=lambda e: (e.path, e.level, e.reason)):
+            lines.append(f"| {item.level} | {_cell(item.path)} | {_cell(item.reason)} |")
+    else:
+        lines.append("Nothing was excluded.")
+    if notes:
+        lines += ["", "## Notes", ""] + [f"- {_cell(n)}" for n in notes]
+    if replication is not None and not replication.empty:
+        lines += ["", "## Replication of the published results", "",
+                  "Published value (Sections IV-B, V-B; `analysis/published_values.csv`) beside this study's "
+                  "estimate: percent changes and differences from the study 2 contrasts, means from the condition "
+                  "summary. `agrees`: same direction and significance (p < 0.05).", "",
+                  "| study | metric | trajectory | condition | vs | quantity | published | p | this study | p | n | agrees | source |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for _, row in replication.iterrows():
+            lines.append("| " + " | ".join(_fmt(row[c]) for c in (
+                "study_id", "metric", "trajectory", "condition", "reference", "quantity", "published", "published_p",
+                "this_study", "this_p", "n_participants", "agrees", "source")) + " |")
+    path = out_dir / "report.md"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path

@@ -1,0 +1,431 @@
+"""Find, load and check session folders (DESIGN.md "Session data").
+
+A session folder is ``<data>/<study>/sub-<id>/ses-<YYYYMMDDTHHMMSS>[sim]/``
+with ``session.json`` (a :class:`~data_schema.session.SessionManifest`) and
+``trials/<nnn>_.../{kin.tsv, emg.tsv, trial.json}``. Only sessions whose
+manifest says ``complete`` are analysed, and of those only trials that are
+``complete`` in both the manifest and their ``trial.json``. Everything left
+out becomes an :class:`Exclusion` with its reason, for ``report.md``.
+
+Streams are read lazily (:meth:`TrialData.kin`, :meth:`TrialData.emg`) and
+checked as they are read: the manifest's sha256 of the file, the header,
+numbers only, one complete row per sample, time increasing, and the row count
+of ``trial.json``. A failing check raises :class:`~analysis.errors.StreamError`.
+"""
+from __future__ import annotations
+
+__all__ = [
+    "ANALYSED_KINDS",
+    "METRIC_KINDS",
+    "Exclusion",
+    "TrialData",
+    "SessionData",
+    "find_session_dirs",
+    "load_session",
+    "load_sessions",
+    "resolve_mvc",
+]
+
+import hashlib
+import io
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import yaml
+from pydantic import ValidationError
+
+from data_schema.channels import KIN_COLUMNS, MUSCLES
+from data_schema.session import SCHEMA_VERSION, SessionManifest, TrialRecord, TrialSidecar
+
+from .errors import (
+    AnalysisError,
+    MissingMVCError,
+    NoSessionsError,
+    SimulatedOnlyError,
+    StreamError,
+    UnsupportedSchemaError,
+)
+from .signals import emg_envelope
+
+METRIC_KINDS: tuple[str, ...] = ("feedforward_tracking", "assisted_tracking", "target_reaching")
+"""Trial kinds that give a row of the metrics table."""
+ANALYSED_KINDS: tuple[str, ...] = METRIC_KINDS + ("mvc", "calibration")
+"""Trial kinds whose folders are read (MVC for normalisation, calibration for its plot)."""
+
+KIN_REQUIRED: tuple[str, ...] = ("t", "target_deg", "theta_deg", "u_kpa", "torque_nm")
+_KIN_FINITE: tuple[str, ...] = ("t", "theta_deg")
+_MAX_REASONS_IN_ERROR = 3
+
+
+@dataclass(frozen=True)
+class Exclusion:
+    """A session or trial left out of the analysis, with the reason (for report.md)."""
+
+    level: str
+    """``session`` or ``trial``."""
+    path: str
+    """Folder relative to the data folder, ``/``-separated."""
+    reason: str
+
+
+@dataclass
+class TrialData:
+    """One complete trial: its manifest record, its sidecar and lazy access to its streams."""
+
+    record: TrialRecord
+    sidecar: TrialSidecar
+    folder: Path
+    rel: str
+
+    @property
+    def kind(self) -> str:
+        return self.sidecar.trial.kind
+
+    def kin(self) -> pd.DataFrame:
+        """``kin.tsv`` as floats, checked (see the module docstring)."""
+        frame = _read_tsv(self.folder / "kin.tsv", self.record.files.get("kin.tsv"), KIN_REQUIRED)
+        for name in _KIN_FINITE:
+            bad = ~np.isfinite(frame[name].to_numpy())
+            if bad.any():
+                row = int(np.argmax(bad)) + 2
+                raise StreamError(f"kin.tsv: line {row}: no finite {name} (truncated or corrupted row)")
+        _check_time(frame["t"].to_numpy(), "kin.tsv")
+        _check_count(len(frame), self.sidecar.samples_kin, "kin.tsv", "samples_kin")
+        return frame
+
+    def has_emg(self) -> bool:
+        return (self.folder / "emg.tsv").is_file()
+
+    def emg(self) -> tuple[pd.DataFrame, float] | None:
+        """``emg.tsv`` (``t`` then one column per muscle, raw mV) and its rate, or None when absent."""
+        path = self.folder / "emg.tsv"
+        if not path.is_file():
+            if "emg.tsv" in self.record.files:
+                raise StreamError("emg.tsv is listed in the manifest but missing")
+            return None
+        frame = _read_tsv(path, self.record.files.get("emg.tsv"), ("t",))
+        muscles = [c for c in frame.columns if c != "t"]
+        unknown = [c for c in muscles if c not in MUSCLES]
+        if unknown or not muscles:
+            raise StreamError(f"emg.tsv: columns {muscles} are not a subset of {list(MUSCLES)}")
+        values = frame[["t", *muscles]].to_numpy()
+        bad = ~np.isfinite(values).all(axis=1)
+        if bad.any():
+            row = int(np.argmax(bad)) + 2
+            raise StreamError(f"emg.tsv: line {row}: non-finite value (truncated or corrupted row)")
+        t = frame["t"].to_numpy()
+        _check_time(t, "emg.tsv")
+        _check_count(len(frame), self.sidecar.samples_emg, "emg.tsv", "samples_emg")
+        rate = self.sidecar.emg_rate_hz
+        if rate is None:
+            if len(t) < 2:
+                raise StreamError("emg.tsv has no rate in trial.json and too few samples to measure one")
+            rate = float(1.0 / np.median(np.diff(t)))
+        return frame, float(rate)
+
+
+@dataclass
+class SessionData:
+    """One complete session: manifest, where it lives and its complete trials."""
+
+    manifest: SessionManifest
+    folder: Path
+    rel: str
+    actuator: str
+    trials: list[TrialData] = field(default_factory=list)
+    exclusions: list[Exclusion] = field(default_factory=list)
+
+    @property
+    def study_id(self) -> str:
+        return self.manifest.study_id
+
+    @property
+    def participant_id(self) -> str:
+        return self.manifest.participant_id
+
+    @property
+    def session_id(self) -> str:
+        return self.manifest.session_id
+
+    @property
+    def simulated(self) -> bool:
+        return self.manifest.simulated
+
+    def trials_of(self, *kinds: str) -> list[TrialData]:
+        return [t for t in self.trials if t.kind in kinds]
+
+
+def find_session_dirs(data_dir: Path) -> list[Path]:
+    """Every ``ses-*`` folder at or below ``data_dir``, sorted by path."""
+    data_dir = Path(data_dir)
+    if not data_dir.is_dir():
+        raise NoSessionsError(f"data folder {data_dir} does not exist or is not a folder")
+    found = [data_dir] if data_dir.name.startswith("ses-") else []
+    found += [p for p in data_dir.rglob("ses-*") if p.is_dir()]
+    return sorted(set(found))
+
+
+def load_session(folder: Path, data_dir: Path) -> SessionData:
+    """Load one session folder; raises :class:`StreamError` (or a subclass) when it cannot be used.
+
+    Trials that are not complete, or whose sidecar is missing or malformed,
+    are recorded in ``SessionData.exclusions`` instead of raising.
+    """
+    rel = _rel(folder, data_dir)
+    raw = _read_json(folder / "session.json", "session.json")
+    _check_schema(raw, "session.json")
+    try:
+        manifest = SessionManifest.model_validate(raw)
+    except ValidationError as error:
+        raise StreamError(f"session.json does not match the manifest schema: {_first_error(error)}") from error
+    if manifest.status != "complete":
+        done = sum(1 for t in manifest.trials if t.status == "complete")
+        raise StreamError(
+            f"session status is '{manifest.status}', not complete ({done} of {len(manifest.trials)} trials complete)"
+        )
+    named_sim = folder.name.endswith("sim")
+    if named_sim != manifest.simulated:
+        raise StreamError(
+            f"folder name {'ends' if named_sim else 'does not end'} in 'sim' but session.json says "
+            f"simulated={manifest.simulated}"
+        )
+    session = SessionData(manifest=manifest, folder=folder, rel=rel, actuator=_actuator(manifest, folder))
+    for record in manifest.trials:
+        for attempt in record.attempts:
+            session.exclusions.append(Exclusion("trial", f"{rel}/{attempt}", "earlier aborted attempt (trial re-run)"))
+        if record.kind not in ANALYSED_KINDS:
+            continue
+        trial_rel = f"{rel}/{record.folder or 'trials/' + record.folder_stem}"
+        if record.status != "complete":
+            reason = f"trial status '{record.status}'"
+            if record.end_reason:
+                reason += f": {record.end_reason}"
+            session.exclusions.append(Exclusion("trial", trial_rel, reason))
+            continue
+        try:
+            session.trials.append(_load_trial(record, folder, trial_rel, manifest.simulated))
+        except StreamError as error:
+            session.exclusions.append(Exclusion("trial", trial_rel, str(error)))
+    return session
+
+
+def load_sessions(data_dir: Path, *, include_simulated: bool = False) -> tuple[list[SessionData], list[Exclusion]]:
+    """All usable sessions under ``data_dir`` and everything excluded (sessions and trials).
+
+    Raises :class:`NoSessionsError` when nothing can be analysed (the message
+    gives the first reasons) and :class:`SimulatedOnlyError` when only
+    simulated sessions exist and ``include_simulated`` is false.
+    """
+    data_dir = Path(data_dir)
+    folders = find_session_dirs(data_dir)
+    if not folders:
+        raise NoSessionsError(f"no session folders (ses-*) found under {data_dir}")
+    sessions: list[SessionData] = []
+    excluded: list[Exclusion] = []
+    simulated_skipped = 0
+    for folder in folders:
+        rel = _rel(folder, data_dir)
+        if not (folder / "session.json").is_file():
+            excluded.append(Exclusion("session", rel, "no session.json"))
+            continue
+        try:
+            session = load_session(folder, data_dir)
+        except StreamError as error:
+            excluded.append(Exclusion("session", rel, str(error)))
+            continue
+        if session.simulated and not include_simulated:
+            simulated_skipped += 1
+            excluded.append(Exclusion("session", rel, "simulated session (pass --include-simulated to analyse it)"))
+            continue
+        sessions.append(session)
+        excluded.extend(session.exclusions)
+    if not sessions:
+        if simulated_skipped:
+            raise SimulatedOnlyError(
+                f"{data_dir} holds only simulated sessions ({simulated_skipped}); "
+                "pass --include-simulated to analyse them"
+            )
+        reasons = [f"{e.path}: {e.reason}" for e in excluded[:_MAX_REASONS_IN_ERROR]]
+        more = len(excluded) - len(reasons)
+        tail = f" (and {more} more)" if more > 0 else ""
+        raise NoSessionsError(f"no complete session under {data_dir}: " + "; ".join(reasons) + tail)
+    return sessions, excluded
+
+
+def resolve_mvc(session: SessionData) -> tuple[dict[str, float], str]:
+    """Per-muscle MVC in mV and where it came from (Section V-A normalisation).
+
+    In order: the manifest's ``mvc_mv``; else the largest ``mvc_rms_mv`` in
+    the MVC trials' results; else the largest 300 ms RMS envelope peak of the
+    MVC trials' ``emg.tsv``. Raises :class:`MissingMVCError` when none exists.
+    Non-positive or non-finite values are dropped.
+    """
+    values = _positive(session.manifest.mvc_mv or {})
+    if values:
+        return values, "session.json mvc_mv"
+    mvc_trials = session.trials_of("mvc")
+    from_results: dict[str, float] = {}
+    for trial in mvc_trials:
+        for muscle, value in _positive(trial.sidecar.results.get("mvc_rms_mv") or {}).items():
+            from_results[muscle] = max(value, from_results.get(muscle, 0.0))
+    if from_results:
+        return from_results, "MVC trial results"
+    from_emg: dict[str, float] = {}
+    for trial in mvc_trials:
+        try:
+            loaded = trial.emg()
+            if loaded is None:
+                continue
+            frame, rate = loaded
+            muscles = [c for c in frame.columns if c != "t"]
+            env = emg_envelope(frame[muscles].to_numpy(), rate)
+        except AnalysisError:
+            continue
+        for i, muscle in enumerate(muscles):
+            from_emg[muscle] = max(float(np.max(env[:, i])), from_emg.get(muscle, 0.0))
+    from_emg = _positive(from_emg)
+    if from_emg:
+        return from_emg, "MVC trial emg.tsv (envelope peak)"
+    raise MissingMVCError(
+        f"{session.rel}: no MVC (session.json has no mvc_mv and no MVC trial gives one); "
+        "EMG activation is left empty"
+    )
+
+
+def _load_trial(record: TrialRecord, session_folder: Path, rel: str, simulated: bool) -> TrialData:
+    folder = session_folder / (record.folder or f"trials/{record.folder_stem}")
+    if not folder.is_dir():
+        raise StreamError("trial folder is missing")
+    raw = _read_json(folder / "trial.json", "trial.json", expected_sha256=record.files.get("trial.json"))
+    _check_schema(raw, "trial.json")
+    try:
+        sidecar = TrialSidecar.model_validate(raw)
+    except ValidationError as error:
+        raise StreamError(f"trial.json does not match the sidecar schema: {_first_error(error)}") from error
+    if sidecar.status != "complete":
+        reason = f"trial.json status '{sidecar.status}'"
+        raise StreamError(reason + (f": {sidecar.end_reason}" if sidecar.end_reason else ""))
+    if sidecar.trial.index != record.index or sidecar.trial.kind != record.kind:
+        raise StreamError(
+            f"trial.json describes trial {sidecar.trial.index} ({sidecar.trial.kind}), "
+            f"the manifest trial {record.index} ({record.kind})"
+        )
+    if sidecar.simulated != simulated:
+        raise StreamError(f"trial.json says simulated={sidecar.simulated}, session.json the opposite")
+    if not (folder / "kin.tsv").is_file():
+        raise StreamError("kin.tsv is missing")
+    return TrialData(record=record, sidecar=sidecar, folder=folder, rel=rel)
+
+
+def _read_bytes(path: Path, name: str, expected_sha256: str | None) -> bytes:
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError as error:
+        raise StreamError(f"{name} is missing") from error
+    except OSError as error:
+        raise StreamError(f"{name} cannot be read: {error.strerror or error}") from error
+    if expected_sha256 and hashlib.sha256(data).hexdigest() != expected_sha256.lower():
+        raise StreamError(f"{name}: sha256 differs from the manifest (file changed or truncated)")
+    return data
+
+
+def _read_json(path: Path, name: str, expected_sha256: str | None = None) -> dict[str, Any]:
+    data = _read_bytes(path, name, expected_sha256)
+    try:
+        raw = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise StreamError(f"{name} is not valid JSON ({error})") from error
+    if not isinstance(raw, dict):
+        raise StreamError(f"{name} does not hold a JSON object")
+    return raw
+
+
+def _read_tsv(path: Path, expected_sha256: str | None, required: tuple[str, ...]) -> pd.DataFrame:
+    name = path.name
+    data = _read_bytes(path, name, expected_sha256)
+    if not data.strip():
+        raise StreamError(f"{name} is empty")
+    try:
+        frame = pd.read_csv(io.BytesIO(data), sep="\t", dtype=np.float64, engine="c")
+    except (ValueError, pd.errors.ParserError) as error:
+        message = str(error).strip().splitlines()[-1] if str(error).strip() else type(error).__name__
+        raise StreamError(f"{name} cannot be parsed as numbers: {message}") from error
+    missing = [c for c in required if c not in frame.columns]
+    if missing:
+        raise StreamError(f"{name}: header lacks column(s) {missing}")
+    if name == "kin.tsv":
+        extra = [c for c in frame.columns if c not in KIN_COLUMNS]
+        if extra:
+            raise StreamError(f"kin.tsv: unknown column(s) {extra}")
+    if frame.empty:
+        raise StreamError(f"{name} has a header but no samples")
+    return frame
+
+
+def _check_time(t: np.ndarray, name: str) -> None:
+    steps = np.diff(t)
+    if steps.size and not np.all(steps > 0):
+        row = int(np.argmax(~(steps > 0))) + 3
+        raise StreamError(f"{name}: line {row}: time does not increase")
+
+
+def _check_count(rows: int, expected: int, name: str, key: str) -> None:
+    if expected and rows != expected:
+        raise StreamError(f"{name} has {rows} samples, trial.json {key} says {expected} (truncated?)")
+
+
+def _check_schema(raw: dict[str, Any], name: str) -> None:
+    version = raw.get("schema_version", SCHEMA_VERSION)
+    if not isinstance(version, int) or isinstance(version, bool) or not 1 <= version <= SCHEMA_VERSION:
+        raise UnsupportedSchemaError(
+            f"{name} has schema_version {version!r}, which this software does not understand "
+            f"(it reads 1 to {SCHEMA_VERSION}); analyse it with the software version that wrote it"
+        )
+
+
+def _actuator(manifest: SessionManifest, folder: Path) -> str:
+    actuator = manifest.rig.get("actuator")
+    if isinstance(actuator, str):
+        return actuator
+    protocol = folder / "protocol.yaml"
+    if protocol.is_file():
+        try:
+            loaded = yaml.safe_load(protocol.read_text(encoding="utf-8"))
+        except (yaml.YAMLError, UnicodeDecodeError, OSError):
+            loaded = None
+        if isinstance(loaded, dict) and isinstance(loaded.get("rig"), dict):
+            value = loaded["rig"].get("actuator")
+            if isinstance(value, str):
+                return value
+    return "small_pouch"
+
+
+def _positive(values: dict[str, Any]) -> dict[str, float]:
+    out = {}
+    for muscle, value in values.items():
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            continue
+        if np.isfinite(number) and number > 0:
+            out[str(muscle)] = number
+    return out
+
+
+def _first_error(error: ValidationError) -> str:
+    first = error.errors()[0]
+    loc = ".".join(str(p) for p in first.get("loc", ())) or "<root>"
+    return f"{loc}: {first.get('msg', 'invalid')}"
+
+
+def _rel(folder: Path, data_dir: Path) -> str:
+    try:
+        rel = folder.resolve().relative_to(data_dir.resolve())
+    except ValueError:
+        return folder.as_posix()
+    text = rel.as_posix()
+    return text if text != "." else folder.name

@@ -1,0 +1,53 @@
+"""``studyrunner analyze DATA_DIR --out RESULTS_DIR``: tables, figures and report of a study (Sections IV-V)."""
+from __future__ import annotations
+
+__all__ = ["NAME", "HELP", "add_arguments", "run"]
+
+import argparse
+import sys
+from pathlib import Path
+
+from analysis.pipeline import analyze
+
+NAME = "analyze"
+HELP = "Analyse every complete session under DATA_DIR into tables, figures and report.md."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("data_dir", metavar="DATA_DIR", type=Path, help="folder holding <study>/sub-<id>/ses-*/")
+    parser.add_argument("--out", required=True, type=Path, metavar="RESULTS_DIR",
+                        help="folder for tables/, figures/ and report.md (created if needed)")
+    parser.add_argument("--include-simulated", action="store_true",
+                        help="also analyse simulated (dry-run) sessions; refused by default")
+
+
+class _Progress:
+    """A live status line on stderr, erased when done; silent when stderr is not a terminal
+    (so logs and error output stay one clear line)."""
+
+    def __init__(self, stream=None):
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def __call__(self, message: str) -> None:
+        if self.tty:
+            self.stream.write(f"\r\033[K{message}")
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\r\033[K")
+            self.stream.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    progress = _Progress()
+    try:
+        result = analyze(args.data_dir, args.out, include_simulated=args.include_simulated, progress=progress)
+    finally:
+        progress.close()
+    excluded = len(result.exclusions)
+    print(f"analysed {len(result.sessions)} session(s), {len(result.metrics)} trial rows; "
+          f"{excluded} item(s) excluded or noted (see report)")
+    print(f"report: {result.report}")
+    return 0

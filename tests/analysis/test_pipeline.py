@@ -1,0 +1,159 @@
+"""End to end: a small fixture study (both studies, a few participants) through ``analyze`` and the CLI."""
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+from fixtures import STUDY2_TORQUE, build_study1, build_study2, rewrite_json
+
+from analysis.columns import STUDY1_COLUMNS, STUDY2_CONTRAST_COLUMNS, STUDY2_MODEL_COLUMNS
+from analysis.metrics import TABLE_COLUMNS
+from analysis.pipeline import analyze
+from analysis.published import REPLICATION_COLUMNS, load_published
+from studyrunner.cli.main import main
+
+TABLES = ("trial_metrics.csv", "condition_summary.csv", "study1_paired_tests.csv", "study2_models.csv",
+          "study2_contrasts.csv", "replication.csv", "summary.md", "summary.tex")
+STUDY1 = "study1_model_comparison"
+STUDY2 = "study2_assistance"
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data")
+    build_study1(root, participants=("01", "02", "03"), large_pouch=("01", "02"),
+                 duration_s={0.1: 12.0, 1.0: 4.0, 2.0: 3.0}, calibration_s=8.0)
+    folders = build_study2(root, participants=("01", "02", "03", "04"), speeds_dps=(8.0, 80.0),
+                           trials_per_condition=2, calibration_s=8.0, reaching_hold_s=0.8)
+    # participant 03: no MVC in session.json (taken from the MVC trials); participant 04: session aborted
+    rewrite_json(folders[2] / "session.json", mvc_mv=None)
+    rewrite_json(folders[3] / "session.json", status="aborted")
+    # participant 01: one tracking trial truncated by a "crash" after it was hashed
+    kin = next((folders[0] / "trials").glob("*_tracking_static_80dps")) / "kin.tsv"
+    kin.write_bytes(kin.read_bytes()[:-300])
+    build_study2(root, participants=("09",), speeds_dps=(8.0,), trials_per_condition=1, calibration_s=8.0,
+                 reaching_hold_s=0.8, simulated=True)
+    return root
+
+
+@pytest.fixture(scope="module")
+def result(data_dir, tmp_path_factory):
+    messages = []
+    out = tmp_path_factory.mktemp("results")
+    res = analyze(data_dir, out, progress=messages.append)
+    res.progress_messages = messages
+    return res
+
+
+def test_all_tables_are_written_with_their_columns(result):
+    tables = result.out_dir / "tables"
+    for name in TABLES:
+        assert (tables / name).is_file(), name
+    metrics = pd.read_csv(tables / "trial_metrics.csv")
+    assert list(metrics.columns) == list(TABLE_COLUMNS)
+    assert set(metrics["study"]) == {STUDY1, STUDY2}
+    assert not metrics["simulated"].any()
+    assert list(pd.read_csv(tables / "study1_paired_tests.csv").columns) == ["study", "actuator", *STUDY1_COLUMNS]
+    assert list(pd.read_csv(tables / "study2_models.csv").columns) == ["study", "actuator", *STUDY2_MODEL_COLUMNS]
+    assert list(pd.read_csv(tables / "study2_contrasts.csv").columns) == ["study", "actuator", *STUDY2_CONTRAST_COLUMNS]
+    assert list(pd.read_csv(tables / "replication.csv").columns) == list(REPLICATION_COLUMNS)
+    # study 1: 3 participants x 18 + 2 large-pouch sessions x 2; study 2: 3 x (8 + 6 + 6) - 1 truncated
+    assert (metrics["study"] == STUDY1).sum() == 3 * 18 + 2 * 2
+    assert (metrics["study"] == STUDY2).sum() == 3 * 20 - 1
+    assert set(metrics.loc[metrics["study"] == STUDY2, "participant"].astype(str).str.zfill(2)) == {"01", "02", "03"}
+
+
+def test_metric_rows_are_sorted_and_metrics_apply_where_they_should(result):
+    metrics = result.metrics
+    keys = ["study", "participant", "session", "block", "trajectory", "condition", "trial"]
+    assert metrics.equals(metrics.sort_values(keys + ["trial_index"], kind="mergesort").reset_index(drop=True))
+    reaching = metrics["trajectory"] == "reaching"
+    assert metrics.loc[reaching, "finish_time_s"].notna().all()
+    assert metrics.loc[~reaching, "finish_time_s"].isna().all()
+    assert metrics.loc[reaching, "nrmse"].isna().all()
+    study1 = metrics["study"] == STUDY1
+    assert metrics.loc[study1, "emg_FCU"].isna().all()  # no EMG in study 1: empty, not zero
+    assert metrics.loc[~study1, "emg_FCU"].notna().all()  # including participant 03 (MVC from the MVC trials)
+
+
+def test_effects_come_out_as_generated(result):
+    """The fixture scales torque by STUDY2_TORQUE per condition: the contrasts recover the percent change."""
+    contrasts = pd.read_csv(result.out_dir / "tables" / "study2_contrasts.csv")
+    row = contrasts.loc[(contrasts["metric"] == "torque_mean_abs_nm") & (contrasts["trajectory"] == "triangle_8dps")
+                        & (contrasts["contrast"] == "static - none")].iloc[0]
+    assert row["percent_change_vs_none"] == pytest.approx(100 * (STUDY2_TORQUE["static"] - 1), abs=6)
+    assert row["significant"]
+    tests = pd.read_csv(result.out_dir / "tables" / "study1_paired_tests.csv")
+    large = tests.loc[tests["actuator"] == "large_pouch"]
+    assert set(large["pair"]) == {"S3-D3"} and set(large["trajectory"]) == {"sine_1.0Hz"}
+    replication = pd.read_csv(result.out_dir / "tables" / "replication.csv", keep_default_na=False)
+    rep = replication.loc[(replication["metric"] == "torque_mean_abs_nm") & (replication["trajectory"] == "triangle_8dps")
+                          & (replication["condition"] == "static")].iloc[0]
+    assert rep["published"] == "-64" and rep["agrees"] == "yes"
+    assert float(rep["this_study"]) == pytest.approx(row["percent_change_vs_none"])
+
+
+def test_every_figure_has_png_pdf_and_csv(result):
+    figures = result.out_dir / "figures"
+    stems = {p.stem for p in figures.glob("*.png")}
+    expected = {f"fig5a_{STUDY1}", f"fig5b_{STUDY1}", f"fig6_{STUDY2}", f"fig7_{STUDY2}", f"fig8_{STUDY2}",
+                f"fig8a_example_{STUDY2}", f"fig7_example_{STUDY2}_triangle_8dps",
+                f"fig7_example_{STUDY2}_triangle_80dps", "fig2b_effort_response"}
+    assert expected <= stems
+    calibration = {s for s in stems if s.startswith("calibration_")}
+    assert len(calibration) == 3 + 2 + 3  # one per analysed session with a calibration trial
+    for stem in stems:
+        for suffix in (".csv", ".pdf"):
+            assert (figures / f"{stem}{suffix}").is_file(), stem + suffix
+    example = pd.read_csv(figures / f"fig7_example_{STUDY2}_triangle_8dps.csv")
+    assert {"t", "target_deg", "theta_deg", "u_kpa", "torque_nm", "env_FCU"} <= set(example.columns)
+    assert set(example["condition"]) == {"none", "static", "dynamic", "dynamic_nolpv"}
+
+
+def test_report_links_everything_and_lists_exclusions(result):
+    report = result.report.read_text()
+    for path in [*result.tables.values(), *result.figures]:
+        rel = path.relative_to(result.out_dir).as_posix()
+        assert f"({rel})" in report, rel
+    assert "exosuit-studyrunner" in report
+    assert "session status is 'aborted'" in report
+    assert "simulated session (pass --include-simulated" in report
+    assert "tracking_static_80dps | kin.tsv: sha256 differs" in report
+    assert "MVC trial results" in report
+    assert "## Replication of the published results" in report
+    assert "Section V-B-2 (Fig. 7a)" in report
+    summary = (result.out_dir / "tables" / "summary.md").read_text()
+    assert "For triangle_8dps, relative to no control, the static controller reduced the interaction torque by" in summary
+    assert "For the sine_1.0Hz trajectory" in summary
+    assert "\\begin{tabular}" in (result.out_dir / "tables" / "summary.tex").read_text()
+
+
+def test_progress_is_reported(result):
+    messages = result.progress_messages
+    assert messages[0] == "sessions: searching"
+    metrics = [m for m in messages if m.startswith("metrics ")]
+    assert metrics[0].startswith("metrics 1/") and metrics[-1].startswith(f"metrics {len(result.metrics) + 1}/")
+    assert any(m.startswith("figure ") for m in messages) and messages[-1] == "report"
+    assert result.report_path == result.report
+
+
+def test_rerun_through_cli_gives_identical_files(result, data_dir, tmp_path, capsys):
+    out = tmp_path / "again"
+    assert main(["analyze", str(data_dir), "--out", str(out)]) == 0
+    printed = capsys.readouterr()
+    assert f"report: {out / 'report.md'}" in printed.out
+    assert printed.err == ""
+    first = sorted(p.relative_to(result.out_dir) for p in result.out_dir.rglob("*") if p.is_file())
+    second = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    assert first == second
+    for rel in first:
+        if rel.suffix in (".csv", ".png", ".pdf", ".tex") or rel.name == "summary.md":
+            assert (result.out_dir / rel).read_bytes() == (out / rel).read_bytes(), rel
+
+
+def test_published_values_cite_a_section_each():
+    published = load_published()
+    assert published["source"].str.match(r"^Section (IV-B|V-B-[123])").all()
+    assert set(published["study"]) == {1, 2}
+    row = published.loc[(published["metric"] == "torque_mean_abs_nm") & (published["trajectory"] == "triangle_8dps")
+                        & (published["condition"] == "dynamic")].iloc[0]
+    assert (row["value"], row["p_value"]) == (-73, 4.3e-30)  # Section V-B-2: "73% (p=4.3x10^-30)"
