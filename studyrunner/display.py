@@ -70,6 +70,9 @@ def draw_frame(frame: GuideFrame, target_deg: float, theta_deg: float,
 
 
 def _display_main(shared, rate_hz: float) -> None:  # pragma: no cover - runs in the child process
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the runner's: it closes the guide
     try:
         import matplotlib.pyplot as plt
 

@@ -15,6 +15,8 @@ __all__ = ["CounterClockMap"]
 
 import numpy as np
 
+MAX_FIT_POINTS = 500
+
 
 class CounterClockMap:
     def __init__(self, rate_hz: float, *, min_span_s: float = 2.0, refresh_every: int = 100,
@@ -42,10 +44,14 @@ class CounterClockMap:
             self.offset = resid
 
     def _refit(self) -> None:
-        x, y = self._x[: self._n], self._y[: self._n]
+        # at most ~MAX_FIT_POINTS evenly spread observations: bounded cost on the loop's thread;
+        # the running minimum in observe() still catches every fast arrival in between
+        stride = max(1, self._n // MAX_FIT_POINTS)
+        x, y = self._x[: self._n : stride], self._y[: self._n : stride]
         if x[-1] - x[0] >= self.min_span_s:
             self.drift = float(np.polyfit(x, y, 1)[0])
-        self.offset = float(np.min(y - self.drift * x))
+        self.offset = min(float(np.min(y - self.drift * x)),
+                          float(self._y[self._n - 1] - self.drift * self._x[self._n - 1]))
 
     def host_times(self, first_index: int, n: int) -> np.ndarray:
         """Host times of samples ``first_index .. first_index + n - 1``."""

@@ -65,6 +65,7 @@ def run_fixed_rate(
     *,
     max_ticks: int | None = None,
     t0: float | None = None,
+    on_stop: Callable[[], None] | None = None,
 ) -> LoopStats:
     """Call ``tick(k, t_due)`` at ``t_due = t0 + k / rate_hz`` until it returns False.
 
@@ -83,7 +84,8 @@ def run_fixed_rate(
     with the first deadline after the wake-up, so the next ``k`` jumps.
 
     Garbage collection is disabled while the loop runs; afterwards (in
-    ``finally``) the previous gc state is restored and ``gc.collect()`` runs.
+    ``finally``) ``on_stop`` is called (vent the actuators there: it runs before the
+    garbage collection), the previous gc state is restored and ``gc.collect()`` runs.
     An exception from ``tick`` or a KeyboardInterrupt propagates after this
     cleanup, carrying the statistics so far as its ``loop_stats`` attribute.
     """
@@ -124,9 +126,13 @@ def run_fixed_rate(
         error.loop_stats = _stats(wake, lateness, overruns, skipped)
         raise
     finally:
-        if gc_was_enabled:
-            gc.enable()
-        gc.collect()
+        try:
+            if on_stop is not None:  # e.g. vent the actuators: before the garbage collection below
+                on_stop()
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+            gc.collect()
     return _stats(wake, lateness, overruns, skipped)
 
 

@@ -1,11 +1,11 @@
 """What the runner tells the operator, and how it asks (the console implements it).
 
 The runner never prints: it calls these hooks. ``confirm`` returns the
-operator's answer; a run with ``--yes`` uses ``AutoConfirm``.
+operator's answer (a dry run never asks).
 """
 from __future__ import annotations
 
-__all__ = ["LiveStatus", "RunObserver", "AutoConfirm"]
+__all__ = ["LiveStatus", "RunObserver"]
 
 from dataclasses import dataclass
 
@@ -51,6 +51,3 @@ class RunObserver:
 
     def trial_finished(self, index: int, status: str, reason: str | None) -> None: ...
 
-
-class AutoConfirm(RunObserver):
-    """Answers every prompt with yes (dry runs, ``--yes``)."""

@@ -9,11 +9,12 @@ from __future__ import annotations
 __all__ = ["PressureLimiter", "SensorWatch"]
 
 import math
-from collections import deque
 
 from data_schema.rig import RigFlag, RigSample
 
 from .errors import SafetyError
+
+_FAULTS = int(RigFlag.faults())
 
 
 class PressureLimiter:
@@ -43,9 +44,9 @@ class PressureLimiter:
 class SensorWatch:
     """Checks every sample: fault flags, non-finite values, stale sequence, frozen encoder.
 
-    A frozen encoder is an angle that does not change by a single count for
-    ``frozen_window_s`` while the commanded pressure swept more than
-    ``frozen_min_sweep_kpa`` (a wrist at rest legitimately reads the same
+    A frozen encoder is an angle that has not changed by a single count for
+    at least ``frozen_window_s`` while the commanded pressure swept more than
+    ``frozen_min_sweep_kpa`` since that last change (a wrist at rest legitimately reads the same
     count for a long time, so an unchanging angle alone is no fault).
     """
 
@@ -56,28 +57,41 @@ class SensorWatch:
         self.min_sweep_kpa = frozen_min_sweep_kpa
         self._last_seq: int | None = None
         self._same_seq = 0
-        self._theta: deque[float] = deque(maxlen=self.window)
-        self._u: deque[float] = deque(maxlen=self.window)
+        self._theta = math.nan
+        self._unchanged = 0            # ticks since the angle last changed
+        self._u_lo = math.inf          # command range since the angle last changed
+        self._u_hi = -math.inf
 
     def check(self, sample: RigSample, u_cmd_kpa: float) -> None:
-        if sample.flags & RigFlag.faults():
+        """O(1) per tick: it runs inside the 100 Hz loop."""
+        if sample.flags & _FAULTS:
             names = [f.name for f in RigFlag if f and f in RigFlag.faults() and sample.flags & f]
             raise SafetyError(f"rig reported {', '.join(n.lower() for n in names)}")
-        for name in ("theta_deg", "torque_nm", "p_flex_kpa", "p_ext_kpa"):
-            if not math.isfinite(getattr(sample, name)):
-                raise SafetyError(f"rig sample has non-finite {name}")
-        if self._last_seq is not None and sample.seq == self._last_seq:
+        theta = sample.theta_deg
+        if not (math.isfinite(theta) and math.isfinite(sample.torque_nm)
+                and math.isfinite(sample.p_flex_kpa) and math.isfinite(sample.p_ext_kpa)):
+            bad = [n for n in ("theta_deg", "torque_nm", "p_flex_kpa", "p_ext_kpa")
+                   if not math.isfinite(getattr(sample, n))]
+            raise SafetyError(f"rig sample has non-finite {', '.join(bad)}")
+        if sample.seq == self._last_seq:
             self._same_seq += 1
             if self._same_seq >= self.stale_ticks:
                 raise SafetyError(f"rig samples stale: sequence number stuck at {sample.seq}")
         else:
             self._same_seq = 0
         self._last_seq = sample.seq
-        self._theta.append(sample.theta_deg)
-        self._u.append(u_cmd_kpa)
-        if len(self._theta) == self.window and max(self._theta) == min(self._theta):
-            if max(self._u) - min(self._u) > self.min_sweep_kpa:
-                raise SafetyError(
-                    "encoder frozen: angle unchanged while the pressure command swept "
-                    f"{max(self._u) - min(self._u):.0f} kPa"
-                )
+        if theta != self._theta:
+            self._theta = theta
+            self._unchanged = 0
+            self._u_lo = self._u_hi = u_cmd_kpa
+            return
+        self._unchanged += 1
+        if u_cmd_kpa < self._u_lo:
+            self._u_lo = u_cmd_kpa
+        if u_cmd_kpa > self._u_hi:
+            self._u_hi = u_cmd_kpa
+        if self._unchanged >= self.window and self._u_hi - self._u_lo > self.min_sweep_kpa:
+            raise SafetyError(
+                "encoder frozen: angle unchanged while the pressure command swept "
+                f"{self._u_hi - self._u_lo:.0f} kPa"
+            )

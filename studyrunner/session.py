@@ -11,12 +11,13 @@ __all__ = ["RunOptions", "SessionOutcome", "start_session", "resume_session"]
 
 import hashlib
 import json
+import math
 import shlex
 import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from controller.errors import IdentificationError
+from controller.errors import ControllerError, IdentificationError
 from controller.excitation import calibration_excitation
 from controller.hammerstein import load_models
 from controller.identify import identify
@@ -27,21 +28,22 @@ from data_schema.protocol import Protocol
 from data_schema.protocol_io import load_protocol
 from data_schema.rig import ParticipantTask
 from data_schema.session import TrialRecord
-from hardware.base import make_emg, make_rig
+from hardware.base import emg_backends, make_emg, make_rig, rig_backends
+from hardware.errors import UnknownBackendError
 
 from . import __version__
 from .clock import RealClock, SimClock
 from .display import open_display
 from .errors import StudyRunnerError, TrialAborted
-from .fileio import atomic_write_bytes
+from .fileio import atomic_write_bytes, sha256_file
 from .mvc import mvc_peak_mv
 from .observer import RunObserver
-from .planner import plan_session
+from .planner import format_plan_table, plan_session
 from .safety import PressureLimiter
 from .steps import ExcitationStep, IdleStep, MVCStep, PressureRangeStep, ReachingStep, TrackingStep
 from .store import SessionStore
 from .trajectories import TargetSequence, sine_deg, triangle_deg, triangle_period_s
-from .trial import TrialRunner
+from .trial import TrialData, TrialRunner
 
 MODELS_FILE = "models/models.json"
 
@@ -76,6 +78,8 @@ def start_session(protocol_path: str | Path, participant_id: str, options: RunOp
     protocol = loaded.protocol
     plan = plan_session(protocol, participant_id, enrolment=enrolment, protocol_sha256=loaded.sha256)
     simulated = options.dry_run or protocol.rig.driver == "simulated"
+    if not simulated:
+        _check_backends(protocol)
     store = SessionStore.create(
         Path(options.data_dir), protocol_bytes=loaded.raw_bytes, protocol=protocol, plan=plan.trials,
         participant_id=participant_id, seed=plan.seed, simulated=simulated, enrolment=plan.enrolment,
@@ -87,6 +91,7 @@ def start_session(protocol_path: str | Path, participant_id: str, options: RunOp
         rig_info["simulation"] = {"participant_id": participant_id, "population_seed": options.population_seed}
     store.update(rig=rig_info, emg=protocol.emg.model_dump(mode="json") if protocol.emg else None,
                  controller=protocol.controller.model_dump(mode="json"))
+    options.observer.message(format_plan_table(plan))
     options.observer.message(
         f"Session {store.path} ({'SIMULATED' if simulated else 'rig'}): {len(plan.trials)} trials, "
         f"planned {plan.total_duration_s / 60:.1f} min, seed {plan.seed}"
@@ -107,6 +112,16 @@ def resume_session(session_dir: str | Path, options: RunOptions) -> SessionOutco
     return _SessionExecution(store, store.protocol, options).run()
 
 
+def _check_backends(protocol: Protocol) -> None:
+    """Refuse before any folder is made when the protocol names a backend that does not exist."""
+    if protocol.rig.driver not in rig_backends():
+        raise UnknownBackendError(
+            f"no rig backend '{protocol.rig.driver}' (available: {rig_backends()}); use --dry-run to rehearse"
+        )
+    if protocol.emg is not None and protocol.emg.driver not in emg_backends():
+        raise UnknownBackendError(f"no EMG backend '{protocol.emg.driver}' (available: {emg_backends()})")
+
+
 def _git_revision() -> str | None:
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
@@ -114,6 +129,10 @@ def _git_revision() -> str | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return out.stdout.strip() or None
+
+
+def _planned_s(record: TrialRecord) -> float:
+    return record.planned_duration_s + record.details.get("rest_after_s", 0.0)
 
 
 class _SessionExecution:
@@ -138,14 +157,13 @@ class _SessionExecution:
         display = open_display(self.options.display, rig_settings.display_rate_hz)
         if getattr(display, "reason", None) and self.options.display:
             self.observer.message(display.reason)
-        total_s = sum(t.planned_duration_s for t in self.manifest.trials)
+        total_s = sum(_planned_s(t) for t in self.manifest.trials)
         self.runner = TrialRunner(
             store=self.store, rig=rig, emg=emg, clock=clock, rate_hz=rig_settings.loop_rate_hz,
             display=display, observer=self.observer, simulated=self.simulated,
             n_trials=len(self.manifest.trials), session_total_s=total_s,
         )
-        self.runner.session_done_s = sum(t.planned_duration_s for t in self.manifest.trials
-                                         if t.status == "complete")
+        self.runner.session_done_s = sum(_planned_s(t) for t in self.manifest.trials if t.status == "complete")
         self.clock = clock
         self.store.update(status="running")
         try:
@@ -155,6 +173,13 @@ class _SessionExecution:
         except TrialAborted as stop:
             self.store.finish_session("aborted")
             return self.outcome("aborted", stop.reason)
+        except KeyboardInterrupt:
+            self.store.log_event("operator_abort", "Ctrl-C between trials")
+            self.store.finish_session("aborted")
+            return self.outcome("aborted", "operator abort (Ctrl-C)")
+        except BaseException:
+            self.store.finish_session("aborted")  # resumable whatever happened; then report it
+            raise
         finally:
             display.close()
         self.store.finish_session("complete")
@@ -216,15 +241,6 @@ class _SessionExecution:
         rng = self.store.manifest.user_pressure_range_kpa
         return (-rng["ext"], rng["flex"])
 
-    def _abort_record(self, record: TrialRecord, reason: str) -> None:
-        for rec in self.store.manifest.trials:
-            if rec.index == record.index:
-                rec.status = "aborted"
-                rec.end_reason = reason
-        self.store.save_manifest()
-        self.store.log_event("trial_aborted", reason, trial_index=record.index)
-        raise TrialAborted(reason)
-
     def _run_instruction(self, record: TrialRecord, block) -> None:
         self.observer.instruction(block.text)
         if block.wait_for_operator and not self._confirm("Continue with the next trial?"):
@@ -236,20 +252,25 @@ class _SessionExecution:
         self.runner.run(record, IdleStep(block.duration_s, ParticipantTask.REST), self._limiter(zero=True))
 
     def _run_pressure_range(self, record: TrialRecord, block) -> None:
-        step = PressureRangeStep(block.ceiling_kpa, block.ramp_rate_kpa_s, block.target_angle_deg)
+        step = PressureRangeStep(block.ceiling_kpa, block.ramp_rate_kpa_s, block.target_angle_deg,
+                                 settle_s=record.details.get("vent_s", 1.0))
         hw = self.protocol.rig.hardware_max_pressure_kpa
-        outcome = self.runner.run(record, step, PressureLimiter(block.ceiling_kpa, block.ceiling_kpa, hw))
-        res = outcome.sidecar.results
-        if res.get("max_flex_kpa") is None or res.get("max_ext_kpa") is None:
-            self._abort_record(record, "pressure range search did not finish on both sides")
-        found = {"flex": float(res["max_flex_kpa"]), "ext": float(res["max_ext_kpa"])}
-        text = (f"per-user maximum pressures: flexor {found['flex']:.1f} kPa "
-                f"({res['stopped_by']['flex']}), extensor {found['ext']:.1f} kPa ({res['stopped_by']['ext']})")
-        self.observer.message(text)
-        if not self._confirm(f"Use {text}?"):
-            self._abort_record(record, "operator rejected the pressure range")
-        self.store.update(user_pressure_range_kpa=found)
-        self.store.log_event("pressure_range", text, trial_index=record.index, **found)
+
+        def finalize(data: TrialData) -> dict:
+            res = data.results
+            if res.get("max_flex_kpa") is None or res.get("max_ext_kpa") is None:
+                raise TrialAborted("pressure range search did not finish on both sides")
+            found = {"flex": float(res["max_flex_kpa"]), "ext": float(res["max_ext_kpa"])}
+            text = (f"per-user maximum pressures: flexor {found['flex']:.1f} kPa "
+                    f"({res['stopped_by']['flex']}), extensor {found['ext']:.1f} kPa ({res['stopped_by']['ext']})")
+            self.observer.message(text)
+            if not self._confirm(f"Use {text}?"):
+                raise TrialAborted("operator rejected the pressure range")
+            self.store.update(user_pressure_range_kpa=found)
+            self.store.log_event("pressure_range", text, trial_index=record.index, **found)
+            return {}
+
+        self.runner.run(record, step, PressureLimiter(block.ceiling_kpa, block.ceiling_kpa, hw), finalize=finalize)
 
     def _run_calibration(self, record: TrialRecord, block) -> None:
         rng = self.store.manifest.user_pressure_range_kpa
@@ -265,25 +286,29 @@ class _SessionExecution:
                      "chirp_start_hz": block.chirp_start_hz, "chirp_end_hz": block.chirp_end_hz,
                      "chirp_duration_s": block.chirp_duration_s}
         step = ExcitationStep(exc.duration_s, exc.u_at, reference)
-        outcome = self.runner.run(record, step, self._limiter(), segments=exc.segments, keep_signals=True)
-        try:
-            result = identify(outcome.t_s, outcome.u_kpa, outcome.theta_deg, exc.segments, n_loops=block.loops)
-        except IdentificationError as error:
-            self.observer.message(f"identification failed: {error}")
-            self._abort_record(record, f"identification failed: {error} (recording kept in {outcome.record.folder})")
-        model_file = result.to_model_file(outcome.record.files["kin.tsv"])
-        path = self.store.path / MODELS_FILE
-        path.parent.mkdir(exist_ok=True)
-        payload = model_file.model_dump_json(indent=2).encode()
-        atomic_write_bytes(path, payload)
-        plots = result.plot(self.store.models_dir)
-        self.models_sha256 = hashlib.sha256(payload).hexdigest()
-        self.store.update(models_file=MODELS_FILE, models_sha256=self.models_sha256)
-        self.models = result.models
-        table = result.fit_table()[["model", "static_map", "nrmse", "vaf_percent", "everett_error_percent"]]
-        self.observer.message("identified models:\n" + table.to_string(index=False, float_format="%.3f"))
-        self.store.log_event("models_identified", f"{len(result.models)} models, {len(plots)} plots",
-                             trial_index=record.index)
+
+        def finalize(data: TrialData) -> dict:
+            try:
+                result = identify(data.t_s, data.u_kpa, data.theta_deg, exc.segments, n_loops=block.loops)
+            except IdentificationError as error:
+                self.observer.message(f"identification failed: {error}")
+                raise TrialAborted(f"identification failed: {error} (recording kept in {data.record.folder})") from None
+            data.writer.kin.close()  # flushed and fsynced: its sha256 identifies the source recording
+            model_file = result.to_model_file(sha256_file(data.writer.folder / "kin.tsv"))
+            payload = model_file.model_dump_json(indent=2).encode()
+            atomic_write_bytes(self.store.path / MODELS_FILE, payload)
+            plots = result.plot(self.store.models_dir)
+            self.models_sha256 = hashlib.sha256(payload).hexdigest()
+            self.store.update(models_file=MODELS_FILE, models_sha256=self.models_sha256)
+            self.models = result.models
+            table = result.fit_table()[["model", "static_map", "nrmse", "vaf_percent", "everett_error_percent"]]
+            self.observer.message("identified models:\n" + table.to_string(index=False, float_format="%.3f"))
+            self.store.log_event("models_identified", f"{len(result.models)} models, {len(plots)} plots",
+                                 trial_index=record.index)
+            return {"models_file": MODELS_FILE, "models_sha256": self.models_sha256}
+
+        self.runner.run(record, step, self._limiter(), segments=exc.segments, keep_signals=True,
+                        finalize=finalize)
 
     def _run_mvc(self, record: TrialRecord, block) -> None:
         emg_settings = self.protocol.emg
@@ -292,17 +317,20 @@ class _SessionExecution:
             self.runner.run(record, step, self._limiter(zero=True))
             return
         channels, rate = list(emg_settings.channels), emg_settings.rate_hz
-        outcome = self.runner.run(
-            record, step, self._limiter(zero=True), keep_emg=True,
-            extra_results=lambda emg: {"mvc_rms_mv": mvc_peak_mv(emg, rate, channels) if emg is not None else {}},
-        )
-        values = outcome.sidecar.results.get("mvc_rms_mv", {})
-        merged = dict(self.store.manifest.mvc_mv or {})
-        for name, value in values.items():
-            merged[name] = max(value, merged.get(name, 0.0))
-        self.store.update(mvc_mv=merged)
-        self.store.log_event("mvc", json.dumps({k: round(v, 4) for k, v in values.items()}),
-                             trial_index=record.index)
+
+        def finalize(data: TrialData) -> dict:
+            values = mvc_peak_mv(data.emg_mv, rate, channels) if data.emg_mv is not None else {}
+            if not values:
+                raise TrialAborted("MVC trial recorded too little EMG to compute its envelope")
+            merged = dict(self.store.manifest.mvc_mv or {})
+            for name, value in values.items():
+                merged[name] = max(value, merged.get(name, 0.0))
+            self.store.update(mvc_mv=merged)
+            self.store.log_event("mvc", json.dumps({k: round(v, 4) for k, v in values.items()}),
+                                 trial_index=record.index)
+            return {"mvc_rms_mv": values}
+
+        self.runner.run(record, step, self._limiter(zero=True), keep_emg=True, finalize=finalize)
 
     def _law(self, name: str):
         if self.models is None:
@@ -318,15 +346,32 @@ class _SessionExecution:
                 "lpv_bounds_deg": [c.lpv_lower_deg, c.lpv_upper_deg],
                 "model_file_sha256": self.models_sha256}
         if law_name in ("static", "dynamic", "dynamic_nolpv"):
-            info["stability"] = self._stability()
+            info["stability"] = self._stability(law_name)
         return info
 
-    def _stability(self) -> dict:
-        d3 = self.models["D3"]
-        report = stability_margin(self.protocol.controller.alpha, fit_nrmse=d3.fit.get("nrmse"))
-        if not report.stable:
-            self.observer.message(f"WARNING: {report.message}")
-        return report.to_dict()
+    def _stability(self, law_name: str) -> dict:
+        """Eq. 6-8 margin for the law's own model, checked before every assisted trial.
+
+        The static law uses S3, whose fit error is taken on the quasi-static loops
+        it models (``loops_nrmse``); the dynamic laws use D3's output-error NRMSE on
+        the chirp. When the margin is not shown to be positive the operator must
+        confirm (a dry run goes on and logs it).
+        """
+        name, key = ("S3", "loops_nrmse") if law_name == "static" else ("D3", "nrmse")
+        fit_nrmse = self.models[name].fit.get(key)
+        alpha = self.protocol.controller.alpha
+        if fit_nrmse is None or not math.isfinite(fit_nrmse) or not 0 <= fit_nrmse < 1:
+            report = {"stable": None, "alpha": alpha, "model": name, "fit_nrmse": fit_nrmse,
+                      "message": f"{name} has no usable fit error ({key}={fit_nrmse}); stability not shown"}
+        else:
+            report = stability_margin(alpha, fit_nrmse=fit_nrmse).to_dict()
+            report["model"] = name
+        if not report.get("stable"):
+            self.observer.message(f"WARNING: {report['message']}")
+            self.store.log_event("stability_warning", report["message"])
+            if not self._confirm(f"{report['message']} Run positive-feedback assistance anyway?"):
+                raise TrialAborted(f"operator declined assistance: {report['message']}")
+        return report
 
     def _run_feedforward_tracking(self, record: TrialRecord, block) -> None:
         amp, freq = record.details["amplitude_deg"], record.details["frequency_hz"]
@@ -350,13 +395,12 @@ class _SessionExecution:
         d = record.details
         seq = TargetSequence(d["targets_deg"], d["tolerance_deg"], d["dwell_s"], d["timeout_s"])
         law = self._law(record.condition) if record.condition != "none" else self._none_law()
-
-        def on_timeout(outcome: dict) -> None:
-            self.store.log_event("target_timeout", f"target {outcome['target_deg']:g} deg not reached "
-                                 f"within {d['timeout_s']:g} s", trial_index=record.index)
-
-        step = ReachingStep(seq, law, on_timeout=on_timeout)
-        self.runner.run(record, step, self._limiter(), controller=self._controller_info(record.condition))
+        sidecar = self.runner.run(record, ReachingStep(seq, law), self._limiter(),
+                                  controller=self._controller_info(record.condition))
+        for outcome in sidecar.results["targets"]:  # logged after the trial: no disk I/O on the loop
+            if not outcome["reached"]:
+                self.store.log_event("target_timeout", f"target {outcome['target_deg']:g} deg not reached "
+                                     f"within {d['timeout_s']:g} s", trial_index=record.index)
 
     def _none_law(self):
         return make_law("none", self.models or {}, alpha=self.protocol.controller.alpha,
@@ -367,8 +411,14 @@ class _SessionExecution:
 
     def _load_models(self) -> None:
         path = self.store.path / self.manifest.models_file
-        payload = path.read_bytes()
+        try:
+            payload = path.read_bytes()
+        except OSError as error:
+            raise StudyRunnerError(f"cannot read the session's models file {path}: {error.strerror}") from error
         if self.manifest.models_sha256 and hashlib.sha256(payload).hexdigest() != self.manifest.models_sha256:
             raise StudyRunnerError(f"{path} does not match the sha256 recorded in session.json")
-        self.models = load_models(ModelFile.model_validate_json(payload))
+        try:
+            self.models = load_models(ModelFile.model_validate_json(payload))
+        except (ValueError, ControllerError) as error:
+            raise StudyRunnerError(f"{path} is not a valid models file: {str(error).splitlines()[0]}") from error
 

@@ -49,6 +49,10 @@ class Step:
         """Checked after each tick (fixed-duration steps stop on the tick count instead)."""
         return False
 
+    def close(self, t_s: float) -> None:
+        """The trial's recording ended at ``t_s`` (however it ended)."""
+        return None
+
     def reference(self) -> dict:
         return {"kind": "none"}
 
@@ -77,7 +81,7 @@ class PressureRangeStep(Step):
     task = ParticipantTask.RELAXED
 
     def __init__(self, ceiling_kpa: float, ramp_rate_kpa_s: float, target_angle_deg: float,
-                 settle_s: float = 2.0):
+                 settle_s: float):
         super().__init__(2 * ceiling_kpa / ramp_rate_kpa_s + 2 * settle_s)
         self.ceiling_kpa = ceiling_kpa
         self.rate = ramp_rate_kpa_s
@@ -176,25 +180,21 @@ class ReachingStep(TrackingStep):
 
     task = ParticipantTask.TRACK
 
-    def __init__(self, sequence: TargetSequence, law, on_timeout: Callable[[dict], None] | None = None):
-        bound = len(sequence.targets_deg) * sequence.timeout_s
+    SLACK_S = 1.0
+    """Added to the trial's time bound so the last target's timeout can fire inside the trial."""
+
+    def __init__(self, sequence: TargetSequence, law):
+        bound = len(sequence.targets_deg) * sequence.timeout_s + self.SLACK_S
         super().__init__(bound, lambda t: NAN, law, ParticipantTask.TRACK,
                          {"kind": "targets", "targets_deg": list(sequence.targets_deg),
                           "tolerance_deg": sequence.tolerance_deg, "dwell_s": sequence.dwell_s,
                           "timeout_s": sequence.timeout_s})
         self.sequence = sequence
         self.tolerance_deg = sequence.tolerance_deg
-        self._on_timeout = on_timeout
-        self._reported = 0
         self.finish_time_s: float | None = None
 
     def target(self, t_s: float, theta_deg: float) -> float:
         current = self.sequence.update(t_s, theta_deg)
-        while self._reported < len(self.sequence.outcomes):
-            outcome = self.sequence.outcomes[self._reported]
-            self._reported += 1
-            if not outcome["reached"] and self._on_timeout is not None:
-                self._on_timeout(outcome)
         if current is None:
             if self.finish_time_s is None:
                 self.finish_time_s = t_s
@@ -203,6 +203,11 @@ class ReachingStep(TrackingStep):
 
     def finished(self, t_s: float) -> bool:
         return self.sequence.done
+
+    def close(self, t_s: float) -> None:
+        self.sequence.close(t_s)
+        if self.finish_time_s is None:
+            self.finish_time_s = t_s
 
     def results(self) -> dict:
         return {

@@ -65,11 +65,17 @@ class TargetSequence:
                 self.inside_since_s = t_s
             if t_s - self.inside_since_s >= self.dwell_s - 1e-9:
                 self._advance(t_s, reached=True)
+                return self.current_deg
         else:
             self.inside_since_s = None
-            if t_s - self.shown_at_s >= self.timeout_s:
-                self._advance(t_s, reached=False)
+        if t_s - self.shown_at_s >= self.timeout_s - 1e-9:
+            self._advance(t_s, reached=False)
         return self.current_deg
+
+    def close(self, t_s: float) -> None:
+        """The trial ended: the target on screen and any not yet shown count as not reached."""
+        while not self.done:
+            self._advance(t_s, reached=False)
 
     def _advance(self, t_s: float, *, reached: bool) -> None:
         self.outcomes.append(

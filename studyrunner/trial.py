@@ -4,12 +4,18 @@ Per tick: read the rig, check the sample, compute the target and the
 pressure (the step's law), clamp it, command it, hand the values to the
 display and the stream writers (which never block), and read the EMG
 block with times from the device counter. Whatever ends the trial (its
-duration, the step finishing, a safety fault, Ctrl-C), the rig is vented
-and the sidecar written, so the data so far is always kept.
+duration, the step finishing, a safety fault, Ctrl-C, a bug), the rig is
+vented first, then the sidecar written, so the data so far is always kept.
+
+Work that belongs to a trial's outcome (identifying the models after a
+calibration, confirming a pressure range, computing MVC values) runs in
+``finalize`` before the trial is marked complete: if it fails or is
+interrupted, the trial is aborted (or left running by a crash) and a resume
+runs it again, so a complete trial always has its follow-up results.
 """
 from __future__ import annotations
 
-__all__ = ["TrialRunner", "TrialOutcome"]
+__all__ = ["TrialRunner", "TrialData"]
 
 import math
 from collections.abc import Callable
@@ -19,11 +25,12 @@ from datetime import UTC, datetime
 import numpy as np
 
 from data_schema.channels import KIN_UNITS
+from data_schema.rig import ParticipantTask
 from data_schema.session import LoopTiming, PlannedTrial, Segment, TrialRecord, TrialSidecar
 from hardware.errors import HardwareError
 
 from .emgsync import CounterClockMap
-from .errors import SafetyError, TrialAborted
+from .errors import SafetyError, StudyRunnerError, TrialAborted
 from .loop import run_fixed_rate
 from .observer import LiveStatus, RunObserver
 from .safety import PressureLimiter, SensorWatch
@@ -33,11 +40,12 @@ LIVE_EVERY_S = 0.25
 
 
 @dataclass
-class TrialOutcome:
-    status: str
-    end_reason: str
-    sidecar: TrialSidecar
+class TrialData:
+    """What a trial recorded, for its ``finalize`` step (kept in memory only when asked)."""
+
     record: TrialRecord
+    writer: object
+    results: dict
     t_s: np.ndarray = field(default_factory=lambda: np.empty(0))
     u_kpa: np.ndarray = field(default_factory=lambda: np.empty(0))
     theta_deg: np.ndarray = field(default_factory=lambda: np.empty(0))
@@ -68,11 +76,13 @@ class TrialRunner:
     def run(self, record: TrialRecord, step: Step, limiter: PressureLimiter, *,
             controller: dict | None = None, segments: list[dict] | None = None,
             keep_signals: bool = False, keep_emg: bool = False,
-            extra_results: Callable[[np.ndarray | None], dict] | None = None) -> TrialOutcome:
-        """Execute ``step`` as trial ``record``; raises ``TrialAborted`` after recording an abort.
+            finalize: Callable[[TrialData], dict | None] | None = None) -> TrialSidecar:
+        """Execute ``step`` as trial ``record`` and return its sidecar.
 
-        ``extra_results`` computes further outcomes from the trial's EMG
-        (kept in memory with ``keep_emg``) for the sidecar's ``results``.
+        ``finalize`` runs after a complete recording and before the trial is
+        marked complete; it returns extra ``results`` or raises
+        ``TrialAborted``. Raises ``TrialAborted`` after recording an abort;
+        any other exception is recorded as an abort and re-raised.
         """
         rig, clock, emg = self.rig, self.clock, self.emg
         period = 1.0 / self.rate_hz
@@ -90,13 +100,27 @@ class TrialRunner:
         kept_theta: list[float] = []
         kept_emg: list[np.ndarray] = []
         mapper = CounterClockMap(emg.rate_hz) if emg else None
-        state = {"last_u": 0.0, "next_live": 0.0, "overruns": 0, "emg_rows": 0, "ticks": 0, "t": 0.0}
+        emg_min_step = 0.1 / emg.rate_hz if emg else 0.0
+        state = {"last_u": 0.0, "next_live": 0.0, "overruns": 0, "emg_rows": 0, "ticks": 0, "t": 0.0,
+                 "emg_t": -math.inf}
         started_at = _now_iso()
         status, reason = "complete", "completed"
-        rig.cue(math.nan, step.task)
-        if emg:
-            emg.start()
-        t0 = clock.now()
+        stats = None
+
+        def read_emg(t0: float) -> None:
+            first, block = emg.read_available()
+            n = block.shape[0]
+            if not n:
+                return
+            mapper.observe(first + n - 1, clock.now())
+            times = mapper.host_times(first, n) - t0
+            if times[0] <= state["emg_t"]:  # a refit may move the map back by a fraction of a ms
+                times = np.maximum(times, state["emg_t"] + emg_min_step * np.arange(1, n + 1))
+            state["emg_t"] = times[-1]
+            emg_writer.append_block(np.column_stack((times, block)))
+            state["emg_rows"] += n
+            if keep_emg:
+                kept_emg.append(block)
 
         def tick(k: int, t_due: float) -> bool:
             now = clock.now()
@@ -111,22 +135,14 @@ class TrialRunner:
             if step.fault:
                 raise SafetyError("control law received a non-finite angle or target")
             u = clamp(u)
-            p_flex_cmd, p_ext_cmd = rig.command(u)
+            p_flex_cmd, p_ext_cmd = rig.command(u)  # any exception up to here: the loop's on_stop vents
             state["last_u"] = u
             display_show(target, theta, tolerance)
             inv, filt, rho = step.signals
             kin_append((t, sample.seq, target, theta, u, p_flex_cmd, p_ext_cmd, sample.p_flex_kpa,
                         sample.p_ext_kpa, sample.torque_nm, inv, filt, rho, overrun))
             if emg:
-                first, block = emg.read_available()
-                n = block.shape[0]
-                if n:
-                    mapper.observe(first + n - 1, now)
-                    times = mapper.host_times(first, n) - t0
-                    emg_writer.append_block(np.column_stack((times, block)))
-                    state["emg_rows"] += n
-                    if keep_emg:
-                        kept_emg.append(block)
+                read_emg(t0)
             if keep_signals:
                 kept_t.append(t)
                 kept_u.append(u)
@@ -139,51 +155,75 @@ class TrialRunner:
                 self._live(record, step, t, sample, target, state["overruns"])
             return not step.finished(t)
 
-        stats = None
-        try:
-            stats = run_fixed_rate(clock, self.rate_hz, tick, max_ticks=n_max, t0=t0)
-        except (SafetyError, HardwareError) as error:
-            status, reason = "aborted", f"safety: {error}"
-        except KeyboardInterrupt:
-            status, reason = "aborted", "operator abort (Ctrl-C)"
-        finally:
-            rig.vent()
-            if emg:
-                emg.stop()
-        emg_kept = np.vstack(kept_emg) if kept_emg else None
-        results = step.results()
-        if extra_results is not None and status == "complete":
-            results.update(extra_results(emg_kept))
-        sidecar = TrialSidecar(
-            trial=PlannedTrial.model_validate(record.model_dump(include=set(PlannedTrial.model_fields))),
-            status=status,
-            simulated=self.simulated,
-            started_at=started_at,
-            ended_at=_now_iso(),
-            end_reason=reason,
-            duration_s=round(state["t"] + period, 6) if state["ticks"] else 0.0,
-            loop_rate_hz=self.rate_hz,
-            emg_rate_hz=emg.rate_hz if emg else None,
-            samples_kin=state["ticks"],
-            samples_emg=state["emg_rows"],
-            loop_timing=stats.summary() if stats is not None else _partial_timing(state),
-            controller=controller or {},
-            reference=step.reference(),
-            segments=[Segment(**s) for s in (segments or [])],
-            results=results,
-            units=dict(KIN_UNITS),
-        )
-        finished = writer.finish(sidecar)
+        with writer:  # whatever escapes below is recorded as an abort by the writer, data kept
+            try:
+                rig.cue(math.nan, step.task)
+                if emg:
+                    emg.start()
+                t0 = clock.now()
+                try:
+                    stats = run_fixed_rate(clock, self.rate_hz, tick, max_ticks=n_max, t0=t0, on_stop=rig.vent)
+                    if emg:
+                        read_emg(t0)
+                except (SafetyError, HardwareError) as error:
+                    status, reason = "aborted", f"safety: {error}"
+                    stats = getattr(error, "loop_stats", None)
+                except KeyboardInterrupt as error:
+                    status, reason = "aborted", "operator abort (Ctrl-C)"
+                    stats = getattr(error, "loop_stats", None)
+                finally:
+                    self._stop_hardware()
+                step.close(state["t"])
+                results = step.results()
+                results["pressure_clamped_ticks"] = limiter.clamped_ticks
+                if status == "complete" and finalize is not None:
+                    data = TrialData(record=record, writer=writer, results=results, t_s=np.asarray(kept_t),
+                                     u_kpa=np.asarray(kept_u), theta_deg=np.asarray(kept_theta),
+                                     emg_mv=np.vstack(kept_emg) if kept_emg else None)
+                    try:
+                        results.update(finalize(data) or {})
+                    except TrialAborted as stop:
+                        status, reason = "aborted", stop.reason
+                sidecar = TrialSidecar(
+                    trial=PlannedTrial.model_validate(record.model_dump(include=set(PlannedTrial.model_fields))),
+                    status=status,
+                    simulated=self.simulated,
+                    started_at=started_at,
+                    ended_at=_now_iso(),
+                    end_reason=reason,
+                    duration_s=round(state["t"] + period, 6) if state["ticks"] else 0.0,
+                    loop_rate_hz=self.rate_hz,
+                    emg_rate_hz=emg.rate_hz if emg else None,
+                    samples_kin=state["ticks"],
+                    samples_emg=state["emg_rows"],
+                    loop_timing=stats.summary() if stats is not None else
+                    LoopTiming(ticks=state["ticks"], overruns=state["overruns"]),
+                    controller=controller or {},
+                    reference=step.reference(),
+                    segments=[Segment(**s) for s in (segments or [])],
+                    results=results,
+                    units=dict(KIN_UNITS),
+                )
+                writer.finish(sidecar)
+            except BaseException as error:
+                self._stop_hardware()
+                self.observer.trial_finished(record.index, "aborted", _reason(error))
+                raise
         self.observer.trial_finished(record.index, status, reason)
-        self.session_done_s += step.duration_s
-        outcome = TrialOutcome(
-            status=status, end_reason=reason, sidecar=sidecar, record=finished,
-            t_s=np.asarray(kept_t), u_kpa=np.asarray(kept_u), theta_deg=np.asarray(kept_theta),
-            emg_mv=emg_kept,
-        )
+        self.session_done_s += record.planned_duration_s + record.details.get("rest_after_s", 0.0)
         if status != "complete":
             raise TrialAborted(reason)
-        return outcome
+        return sidecar
+
+    def _stop_hardware(self) -> None:
+        """Vent, stop the EMG, and reset what the participant is shown; each step independent."""
+        for action in (self.rig.vent, lambda: self.emg.stop() if self.emg else None,
+                       lambda: self.rig.cue(math.nan, ParticipantTask.REST),
+                       lambda: self.display.show(math.nan, math.nan)):
+            try:
+                action()
+            except (HardwareError, StudyRunnerError, OSError):
+                pass
 
     def _live(self, record: TrialRecord, step: Step, t: float, sample, target: float, overruns: int) -> None:
         self.observer.live(LiveStatus(
@@ -196,5 +236,9 @@ class TrialRunner:
         ))
 
 
-def _partial_timing(state: dict) -> LoopTiming:
-    return LoopTiming(ticks=state["ticks"], overruns=state["overruns"])
+def _reason(error: BaseException) -> str:
+    if isinstance(error, TrialAborted):
+        return error.reason
+    if isinstance(error, KeyboardInterrupt):
+        return "operator abort (Ctrl-C)"
+    return f"{type(error).__name__}: {error}"

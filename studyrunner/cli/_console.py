@@ -73,8 +73,9 @@ class OperatorConsole(RunObserver):
 
     def done(self, text: str) -> None:
         self.close()
-        self.out.print(text)
+        self.out.print(text, soft_wrap=True, markup=False)
 
     def error(self, text: str) -> None:
+        """Never wrapped or marked up: paths and the resume command must copy-paste intact."""
         self.close()
-        self.err.print(text)
+        self.err.print(text, soft_wrap=True, markup=False)

@@ -7,8 +7,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from analysis.pipeline import analyze
-
 NAME = "analyze"
 HELP = "Analyse every complete session under DATA_DIR into tables, figures and report.md."
 
@@ -41,6 +39,8 @@ class _Progress:
 
 
 def run(args: argparse.Namespace) -> int:
+    from analysis.pipeline import analyze  # imported here: the other commands start without it
+
     progress = _Progress()
     try:
         result = analyze(args.data_dir, args.out, include_simulated=args.include_simulated, progress=progress)
