@@ -29,6 +29,7 @@ class CounterClockMap:
         self._n = 0
         self.drift = 1.0
         self.offset: float | None = None
+        self._ramp = np.arange(256, dtype=float)
 
     def observe(self, last_index: int, host_time_s: float) -> None:
         """Sample ``last_index`` had been taken (and arrived) by ``host_time_s``."""
@@ -49,11 +50,14 @@ class CounterClockMap:
         stride = max(1, self._n // MAX_FIT_POINTS)
         x, y = self._x[: self._n : stride], self._y[: self._n : stride]
         if x[-1] - x[0] >= self.min_span_s:
-            self.drift = float(np.polyfit(x, y, 1)[0])
+            xc = x - x.mean()
+            self.drift = float(np.dot(xc, y - y.mean()) / np.dot(xc, xc))  # least-squares slope
         self.offset = min(float(np.min(y - self.drift * x)),
                           float(self._y[self._n - 1] - self.drift * self._x[self._n - 1]))
 
     def host_times(self, first_index: int, n: int) -> np.ndarray:
         """Host times of samples ``first_index .. first_index + n - 1``."""
-        device = (first_index + np.arange(n)) / self.rate_hz
-        return (self.offset or 0.0) + self.drift * device
+        if n > self._ramp.size:
+            self._ramp = np.arange(2 * n, dtype=float)
+        step = self.drift / self.rate_hz
+        return ((self.offset or 0.0) + step * first_index) + step * self._ramp[:n]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 __all__ = ["RunOptions", "SessionOutcome", "start_session", "resume_session"]
 
+import gc
 import hashlib
 import json
 import math
@@ -166,6 +167,8 @@ class _SessionExecution:
         self.runner.session_done_s = sum(_planned_s(t) for t in self.manifest.trials if t.status == "complete")
         self.clock = clock
         self.store.update(status="running")
+        gc.collect()
+        gc.freeze()  # what exists now lives all session: keep it out of the between-trial collections
         try:
             with rig:
                 while (record := self.store.next_pending()) is not None:
@@ -181,6 +184,7 @@ class _SessionExecution:
             self.store.finish_session("aborted")  # resumable whatever happened; then report it
             raise
         finally:
+            gc.unfreeze()
             display.close()
         self.store.finish_session("complete")
         return self.outcome("complete")

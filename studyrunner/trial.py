@@ -113,11 +113,14 @@ class TrialRunner:
             if not n:
                 return
             mapper.observe(first + n - 1, clock.now())
-            times = mapper.host_times(first, n) - t0
+            rows = np.empty((n, block.shape[1] + 1))
+            times = rows[:, 0]
+            np.subtract(mapper.host_times(first, n), t0, out=times)
             if times[0] <= state["emg_t"]:  # a refit may move the map back by a fraction of a ms
-                times = np.maximum(times, state["emg_t"] + emg_min_step * np.arange(1, n + 1))
+                np.maximum(times, state["emg_t"] + emg_min_step * np.arange(1, n + 1), out=times)
             state["emg_t"] = times[-1]
-            emg_writer.append_block(np.column_stack((times, block)))
+            rows[:, 1:] = block
+            emg_writer.append_block(rows)
             state["emg_rows"] += n
             if keep_emg:
                 kept_emg.append(block)
