@@ -7,13 +7,44 @@ Times are seconds as floats on the clock's own time base (not wall-clock dates).
 """
 from __future__ import annotations
 
-__all__ = ["Clock", "RealClock", "SimClock"]
+__all__ = ["Clock", "RealClock", "SimClock", "LOOP_BUSY", "BusyWindow"]
 
 import math
 import time
 from abc import ABC, abstractmethod
 
 from .errors import LoopError
+
+
+class BusyWindow:
+    """When the loop thread is about to wake, spin and tick (``time.perf_counter`` seconds).
+
+    Background threads of this process (the stream writers) hold the GIL while
+    they format rows; if they did so while the loop spins for a deadline, the
+    loop would wake late by up to the interpreter's switch interval. A
+    ``RealClock`` marks each busy window before it sleeps and the writers
+    pause through it (``wait_outside``), so the loop's lateness stays at the
+    floor of a bare sleep-then-spin loop. Virtual time never marks a window.
+    """
+
+    def __init__(self) -> None:
+        self.start = math.inf
+        self.end = -math.inf
+
+    def mark(self, start: float, end: float) -> None:
+        self.start, self.end = start, end
+
+    def wait_outside(self, *, max_wait_s: float = 0.05, poll_s: float = 0.0002) -> None:
+        """Return once ``perf_counter()`` is outside the window (at most ``max_wait_s`` later)."""
+        now = time.perf_counter()
+        give_up = now + max_wait_s
+        while self.start <= now <= self.end and now < give_up:
+            time.sleep(poll_s)
+            now = time.perf_counter()
+
+
+LOOP_BUSY = BusyWindow()
+"""The process's loop busy window (one fixed-rate loop runs per process)."""
 
 
 class Clock(ABC):
@@ -46,6 +77,11 @@ class RealClock(Clock):
 
     realtime = True
 
+    GUARD_S = 0.0005
+    """Background threads stop this long before the loop wakes from ``time.sleep``."""
+    TICK_BUDGET_S = 0.001
+    """...and keep off for this long after the deadline, while the tick runs."""
+
     def __init__(self, spin_s: float = 0.002):
         if not (math.isfinite(spin_s) and spin_s >= 0):
             raise LoopError(f"spin_s must be a finite number >= 0, got {spin_s!r}")
@@ -57,6 +93,7 @@ class RealClock(Clock):
     def sleep_until(self, t: float) -> None:
         if not math.isfinite(t):
             raise LoopError(f"sleep_until needs a finite deadline, got {t!r}")
+        LOOP_BUSY.mark(t - self.spin_s - self.GUARD_S, t + self.TICK_BUDGET_S)
         remaining = t - time.perf_counter()
         if remaining > self.spin_s:
             time.sleep(remaining - self.spin_s)

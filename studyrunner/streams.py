@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .clock import LOOP_BUSY
 from .errors import SessionStoreError
 
 TIME_FORMAT = "%.6f"
@@ -169,6 +170,7 @@ class StreamWriter:
                 if item is _STOP:
                     break
                 if item is not None:
+                    LOOP_BUSY.wait_outside()  # never hold the GIL while the loop spins for a deadline
                     text, n_rows = self._format(item)
                     fh.write(text)
                     self.rows_written += n_rows

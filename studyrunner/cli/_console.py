@@ -23,6 +23,7 @@ class OperatorConsole(RunObserver):
             self._progress = Progress(
                 TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                 TimeRemainingColumn(), console=self.out, transient=True,
+                auto_refresh=False,  # no refresh thread competing with the loop for the GIL
             )
             self._progress.start()
             self._session_task = self._progress.add_task("session", total=1.0)
@@ -66,6 +67,7 @@ class OperatorConsole(RunObserver):
                 f"torque {s.torque_nm:5.2f} Nm | p {s.p_flex_kpa:5.1f}/{s.p_ext_kpa:5.1f} kPa | overruns {s.overruns}")
         fraction = s.session_done_s / s.session_total_s if s.session_total_s else 0.0
         self._progress.update(self._session_task, completed=min(fraction, 1.0), description=desc)
+        self._progress.refresh()  # drawn right after a tick, a few times a second, never near a deadline
 
     def trial_finished(self, index: int, status: str, reason: str | None) -> None:
         if status != "complete":
