@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import argparse
 import gc
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy import signal
@@ -25,43 +27,15 @@ from controller.excitation import calibration_excitation
 from controller.identify import identify
 from controller.laws import LAW_NAMES, make_law
 
-DT_S = 0.01
-MAX_FLEX_KPA, MAX_EXT_KPA = 60.0, 45.0
-
-
-def preisach_system(u_kpa: np.ndarray, *, n_grid: int = 24, theta_span_deg: float = 30.0) -> np.ndarray:
-    """Static hysteresis: relay hysterons (alpha >= beta) on a grid, Gaussian weights near the diagonal."""
-    scale = max(MAX_FLEX_KPA, MAX_EXT_KPA)
-    x = np.asarray(u_kpa, dtype=float) / scale
-    levels = np.linspace(-1.0, 1.0, n_grid)
-    a, b = np.meshgrid(levels, levels, indexing="ij")
-    keep = a >= b
-    alpha, beta = a[keep], b[keep]
-    weight = np.exp(-((alpha - beta) / 0.5) ** 2) * (1.0 + 0.3 * (alpha + beta))
-    weight /= weight.sum()
-    state = np.where(alpha + beta < 0.0, 1.0, -1.0)  # demagnetised start (staircase on alpha = -beta)
-    out = np.empty(x.size)
-    for i, xi in enumerate(x):
-        state[xi >= alpha] = 1.0
-        state[xi <= beta] = -1.0
-        out[i] = 0.6 * float(weight @ state) + 0.4 * xi
-    return theta_span_deg * out
-
-
-def plant_p(dt: float = DT_S, bandwidth_hz: float = 2.0, zeta: float = 0.7) -> tuple[list[float], list[float]]:
-    """P(z) = (b0 + b1 z^-1) / (1 + a1 z^-1 + a2 z^-2), poles of a 2 Hz second-order system, zero at -0.3, DC 1."""
-    wn = 2.0 * np.pi * bandwidth_hz
-    s = -zeta * wn + 1j * wn * np.sqrt(1.0 - zeta**2)
-    p = np.exp(s * dt)
-    a = [1.0, -2.0 * p.real, abs(p) ** 2]
-    b0 = sum(a) / 1.3
-    return [b0, 0.3 * b0], a
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "controller"))
+from hammerstein_testsystem import DT as DT_S  # noqa: E402  (the known system the tests identify too)
+from hammerstein_testsystem import MAX_EXT_KPA, MAX_FLEX_KPA, preisach_system, true_plant  # noqa: E402
 
 
 def calibration_recording(seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
     """140 s, 100 Hz calibration of the known system with 30 dB noise on the angle."""
     exc = calibration_excitation(MAX_FLEX_KPA, MAX_EXT_KPA, DT_S)
-    b, a = plant_p()
+    b, a = true_plant()
     clean = signal.lfilter(b, a, preisach_system(exc.u_kpa))
     rng = np.random.default_rng(seed)
     noisy = clean + rng.normal(scale=np.std(clean) * 10 ** (-30 / 20), size=clean.size)

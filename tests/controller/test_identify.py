@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 import pytest
+from hammerstein_testsystem import DT, MAX_EXT_KPA, MAX_FLEX_KPA, simulate, true_plant
 from scipy import signal
 
 from controller.errors import IdentificationError
@@ -25,42 +26,7 @@ from controller.laws import LAW_NAMES, make_law
 from data_schema.channels import MODEL_NAMES
 from data_schema.model_file import ModelFile
 
-DT = 0.01
-MAX_FLEX_KPA, MAX_EXT_KPA = 60.0, 45.0
 SHA = "0123456789abcdef" * 4
-
-
-def preisach_system(u_kpa: np.ndarray, n_grid: int = 24, span_deg: float = 30.0) -> np.ndarray:
-    scale = max(MAX_FLEX_KPA, MAX_EXT_KPA)
-    x = np.asarray(u_kpa, dtype=float) / scale
-    levels = np.linspace(-1.0, 1.0, n_grid)
-    a, b = np.meshgrid(levels, levels, indexing="ij")
-    keep = a >= b
-    alpha, beta = a[keep], b[keep]
-    weight = np.exp(-((alpha - beta) / 0.5) ** 2) * (1.0 + 0.3 * (alpha + beta))
-    weight /= weight.sum()
-    state = np.where(alpha + beta < 0.0, 1.0, -1.0)
-    out = np.empty(x.size)
-    for i, xi in enumerate(x):
-        state[xi >= alpha] = 1.0
-        state[xi <= beta] = -1.0
-        out[i] = 0.6 * float(weight @ state) + 0.4 * xi
-    return span_deg * out
-
-
-def true_plant() -> tuple[list[float], list[float]]:
-    wn, zeta = 2.0 * np.pi * 2.0, 0.7
-    p = np.exp((-zeta * wn + 1j * wn * np.sqrt(1 - zeta**2)) * DT)
-    a = [1.0, -2.0 * p.real, abs(p) ** 2]
-    b0 = sum(a) / 1.3
-    return [b0, 0.3 * b0], a
-
-
-def simulate(u: np.ndarray, seed: int = 0) -> np.ndarray:
-    b, a = true_plant()
-    clean = signal.lfilter(b, a, preisach_system(u))
-    noise = np.random.default_rng(seed).normal(scale=np.std(clean) * 10 ** (-30 / 20), size=u.size)
-    return clean + noise
 
 
 @pytest.fixture(scope="module")
