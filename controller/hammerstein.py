@@ -15,6 +15,8 @@ whose outputs are bit-for-bit identical.
 """
 from __future__ import annotations
 
+import math
+
 __all__ = ["HammersteinModel", "load_models", "models_to_file"]
 
 import datetime as _dt
@@ -58,6 +60,7 @@ class HammersteinModel:
                 raise ModelError(
                     f"model {self.name}: plant dt {self.plant.dt} differs from inverse dt {self.inverse.dt}"
                 )
+            _check_dynamics(self.name, self.plant, self.inverse)
         elif self.plant is not None or self.inverse is not None:
             raise ModelError(f"model {self.name} is static: plant and inverse must be None")
 
@@ -115,9 +118,44 @@ class HammersteinModel:
         return cls(entry.name, static, plant, inverse, fit)
 
 
-def load_models(model_file: ModelFile) -> dict[str, HammersteinModel]:
-    """All models of a file, by name in S1..D3 order."""
-    return {name: HammersteinModel.from_entry(model_file.models[name]) for name in MODEL_NAMES}
+_DC_TOLERANCE = 1e-9
+
+
+def _check_dynamics(name: str, plant: DiscreteTF, inverse: DiscreteTF) -> None:
+    """What a usable D model must satisfy before it drives a person (Eq. 15, 16-18).
+
+    P(z) and F(z) stable, F with unity DC gain (Eq. 18) and P stored with unit
+    DC gain (the static map carries the gain). A file that breaks any of these
+    was corrupted or produced by something else than ``identify``.
+    """
+    for label, tf in (("plant P(z)", plant), ("inverse F(z)", inverse)):
+        if not tf.is_stable():
+            radius = max(abs(p) for p in tf.poles()) if len(tf.poles()) else float("nan")
+            raise ModelError(f"model {name}: {label} is unstable (pole radius {radius:.4f})")
+        gain = tf.dc_gain()
+        if not abs(gain - 1.0) <= _DC_TOLERANCE:
+            raise ModelError(f"model {name}: {label} must have unit DC gain, has {gain:.6g}")
+
+
+def load_models(model_file: ModelFile, *, dt_s: float | None = None) -> dict[str, HammersteinModel]:
+    """All models of a file, by name in S1..D3 order, each validated (:class:`ModelError`).
+
+    ``dt_s``, when given, is the loop's sample time: F(z) and P(z) hold only at
+    the sample time they were identified at, so a file fitted at another rate
+    is refused. The static maps must cover the file's calibrated input range.
+    """
+    if dt_s is not None and not math.isclose(model_file.dt_s, dt_s, rel_tol=1e-9):
+        raise ModelError(f"models were identified at dt = {model_file.dt_s:g} s, the loop runs at dt = {dt_s:g} s")
+    models = {name: HammersteinModel.from_entry(model_file.models[name]) for name in MODEL_NAMES}
+    lo, hi = model_file.input_range.u_min_kpa, model_file.input_range.u_max_kpa
+    for name, model in models.items():
+        s_lo, s_hi = model.static.u_range_kpa
+        if not (math.isclose(s_lo, lo, abs_tol=1e-6) and math.isclose(s_hi, hi, abs_tol=1e-6)):
+            raise ModelError(
+                f"model {name}: static map range [{s_lo:g}, {s_hi:g}] kPa differs from the file's "
+                f"input range [{lo:g}, {hi:g}] kPa"
+            )
+    return models
 
 
 def models_to_file(

@@ -179,7 +179,14 @@ def _recording(t_s: Any, u_kpa: Any, theta_deg: Any) -> tuple[np.ndarray, np.nda
         raise IdentificationError(f"t_s is not strictly increasing at t = {t[i]:.3f} s", "recording")
     # nominal sample time: the median interval, rounded to 12 significant digits
     # (sample times k * dt carry floating-point noise in the last digits)
-    return t, u, y, float(f"{float(np.median(dts)):.12g}")
+    dt = float(f"{float(np.median(dts)):.12g}")
+    gaps = np.flatnonzero(dts > 1.5 * dt)
+    if gaps.size:  # the filters assume even sampling: a skipped tick would bias P(z)
+        i = int(gaps[0])
+        raise IdentificationError(
+            f"{gaps.size} gap(s) in the sampling (first: {dts[i]:.4f} s at t = {t[i]:.3f} s, nominal dt "
+            f"{dt:.4f} s); re-record the calibration", "recording")
+    return t, u, y, dt
 
 
 def _segments(

@@ -114,6 +114,9 @@ class ControlLaw(ABC):
             return self.u_min_kpa
         if u > self.u_max_kpa:
             return self.u_max_kpa
+        if u != u:  # NaN from an overflowing filter: zero pressure and a fault, never NaN out
+            self.fault = True
+            return 0.0
         return u
 
 

@@ -99,6 +99,8 @@ class Rig(ABC):
         self.read_timeout_s = float(read_timeout_s)
         self._is_open = False
         self.last_command_kpa: tuple[float, float] = (0.0, 0.0)
+        self.last_command_clamped = False
+        """True when the last command exceeded the hardware limit (``RigFlag.COMMAND_CLAMPED``)."""
 
     # lifecycle -----------------------------------------------------------
     @property
@@ -137,6 +139,11 @@ class Rig(ABC):
     def command(self, u_kpa: float) -> tuple[float, float]:
         """Send the signed pressure; returns the (p_flex_cmd_kpa, p_ext_cmd_kpa) sent."""
         self._require_open()
+        try:
+            u_kpa = float(u_kpa)
+        except (TypeError, ValueError):
+            self.vent()
+            raise RigCommandError(f"pressure command {u_kpa!r} is not a number; actuators vented") from None
         if not math.isfinite(u_kpa):
             self.vent()
             raise RigCommandError(f"pressure command {u_kpa!r} is not finite; actuators vented")
@@ -145,6 +152,7 @@ class Rig(ABC):
         p_flex, p_ext = split_signed_pressure(clamped)
         self._command_internal(p_flex, p_ext)
         self.last_command_kpa = (p_flex, p_ext)
+        self.last_command_clamped = clamped != u_kpa
         return p_flex, p_ext
 
     def vent(self) -> None:
@@ -152,6 +160,7 @@ class Rig(ABC):
         if self._is_open:
             self._vent_internal()
         self.last_command_kpa = (0.0, 0.0)
+        self.last_command_clamped = False
 
     def cue(self, target_deg: float | None, task: ParticipantTask) -> None:
         """What the screen shows and what the participant was asked to do.

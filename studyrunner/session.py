@@ -422,7 +422,8 @@ class _SessionExecution:
         if self.manifest.models_sha256 and hashlib.sha256(payload).hexdigest() != self.manifest.models_sha256:
             raise StudyRunnerError(f"{path} does not match the sha256 recorded in session.json")
         try:
-            self.models = load_models(ModelFile.model_validate_json(payload))
+            self.models = load_models(ModelFile.model_validate_json(payload),
+                                      dt_s=1.0 / self.protocol.rig.loop_rate_hz)
         except (ValueError, ControllerError) as error:
             raise StudyRunnerError(f"{path} is not a valid models file: {str(error).splitlines()[0]}") from error
 

@@ -170,7 +170,6 @@ class SimulatedRig(Rig):
         self._armed = False
         self._tripped = False
         self._trip_step: int | None = None
-        self._clamped = False
         self._pfault_since: list[float | None] = [None, None]
         self._next_event: int | None = None
         self._last_read_s = 0.0
@@ -265,12 +264,6 @@ class SimulatedRig(Rig):
             eng.sp_ext = self._cmd[1]
 
     # backend hooks -----------------------------------------------------------
-    def command(self, u_kpa: float) -> tuple[float, float]:
-        clamped = math.isfinite(u_kpa) and abs(u_kpa) > self.hardware_max_pressure_kpa
-        sent = super().command(u_kpa)
-        self._clamped = clamped
-        return sent
-
     def _command_internal(self, p_flex_kpa: float, p_ext_kpa: float) -> None:
         self._sync(self._now())
         self._set_commands(p_flex_kpa, p_ext_kpa)
@@ -355,7 +348,7 @@ class SimulatedRig(Rig):
             flags |= _VENTED
         if self._tripped:
             flags |= _WATCHDOG
-        if self._clamped:
+        if self.last_command_clamped:
             flags |= _CLAMPED
         if eng.theta >= eng.limit_rad or eng.theta <= -eng.limit_rad:
             flags |= _JOINT_LIMIT
