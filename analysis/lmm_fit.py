@@ -78,6 +78,9 @@ _BOUNDARY_MESSAGE = "The MLE may be on the boundary of the parameter space."
 _LEVEL = re.compile(r"\[T\.(?P<level>[^\]]+)\]")
 
 
+P_FLOOR = float(np.finfo(float).tiny)
+"""Smallest p reported (2.2e-308): a Wald p that underflows to 0 means p below this."""
+
 def _term_name(name: str) -> str:
     """statsmodels/patsy coefficient name -> lme4's (``conditionstatic:trial``)."""
     if name == "Intercept":
@@ -95,11 +98,14 @@ def wald_test(estimate: float, variance: float) -> tuple[float, float, float]:
     """Wald z test of a linear combination: ``(se, z, p)``, ``p = 2 (1 - Phi(|z|))``.
 
     The normal reference is statsmodels' for ``MixedLMResults.pvalues``; lme4
-    gives no p-values, and Satterthwaite df (lmerTest) are not used.
+    gives no p-values, and Satterthwaite df (lmerTest) are not used. A p-value
+    that underflows is reported as ``P_FLOOR`` (read it as "p < 2.2e-308").
     """
     se = float(np.sqrt(variance)) if variance > 0 else np.nan
     z = estimate / se if se > 0 else np.nan
     p = float(2.0 * sps.norm.sf(abs(z))) if np.isfinite(z) else np.nan
+    if p == 0.0:  # below double precision (|z| > ~38): report the smallest normal double, not 0
+        p = P_FLOOR
     return se, float(z), p
 
 

@@ -127,7 +127,9 @@ def trial_metrics(trial: TrialData, mvc_mv: dict[str, float] | None) -> dict[str
             raise AnalysisError("tracking trial has fewer than 4 samples with a target after the start transient")
         period = reference_period_s(trial)
         out["nrmse"] = nrmse(target[ok], theta[ok], 2.0 * _amplitude_deg(trial))
-        lag_s = xcorr_lag_s(target[ok], theta[ok], rate_hz, 0.5 * period)
+        # lags from a quarter period of lead to three quarters of lag: a slow static model at
+        # 2 Hz can lag by more than half a period, which a symmetric window would fold over
+        lag_s = xcorr_lag_s(target[ok], theta[ok], rate_hz, 0.75 * period, max_lead_s=0.25 * period)
         out["lag_norm"] = lag_s / period
         out["tracking_rmse_deg"] = rmse(target[ok], theta[ok])
     elif trial.kind == "target_reaching":
@@ -205,7 +207,7 @@ def metrics_table(sessions: list[SessionData], progress: ProgressCallback | None
             "block": planned.block_id,
             "trajectory": trajectory,
             "condition": planned.condition or "",
-            "trial": 0,
+            "trial": planned.repetition,
             "simulated": bool(session.simulated),
             "actuator": session.actuator,
             "trial_index": planned.index,
@@ -222,9 +224,16 @@ def metrics_table(sessions: list[SessionData], progress: ProgressCallback | None
 
 
 def _number_trials(frame: pd.DataFrame) -> pd.DataFrame:
+    """``trial``: the planned repetition (never recounted from the rows that survived, so a
+    lost trial does not shift the later ones); a participant's later sessions of the same
+    group continue after the earlier sessions' highest repetition."""
     frame = frame.sort_values(["session", "trial_index"], kind="mergesort")
-    keys = ["study", "participant", "actuator", "trajectory", "condition"]
-    frame["trial"] = frame.groupby(keys, sort=False).cumcount() + 1
+    keys = ["study", "participant", "simulated", "actuator", "trajectory", "condition"]
+    per_session = frame.groupby([*keys, "session"], sort=False)["trial"].max()
+    offsets = per_session.groupby(level=keys, sort=False).transform(
+        lambda s: s.shift(fill_value=0).cumsum())
+    frame["trial"] = frame["trial"] + offsets.reindex(
+        pd.MultiIndex.from_frame(frame[[*keys, "session"]])).to_numpy()
     return frame
 
 

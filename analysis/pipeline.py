@@ -18,6 +18,8 @@ Re-running on the same input rewrites identical CSV bytes.
 """
 from __future__ import annotations
 
+import shutil
+
 __all__ = ["AnalysisResult", "analyze"]
 
 from collections.abc import Callable
@@ -41,7 +43,8 @@ ProgressCallback = Callable[[str], None]
 """``progress(message)``: one short line per step (``"figure 3/12 Fig. 6 study2_assistance"``); the
 library never prints, the caller decides how to show it."""
 
-GROUP_COLUMNS = ["study", "actuator"]
+GROUP_COLUMNS = ["study", "simulated", "actuator"]
+"""Each group is analysed on its own: a dry run is never pooled with a real session."""
 
 
 @dataclass
@@ -64,14 +67,14 @@ class AnalysisResult:
 
 
 def _per_group(rows: pd.DataFrame, function, columns: tuple[str, ...]) -> list[pd.DataFrame]:
-    """Run a statistics function per (study, actuator) and prefix those two columns."""
+    """Run a statistics function per (study, simulated, actuator) and prefix those columns."""
     outputs: list[list[pd.DataFrame]] = []
-    for (study, actuator), group in rows.groupby(GROUP_COLUMNS, sort=True):
+    for keys, group in rows.groupby(GROUP_COLUMNS, sort=True):
         result = function(group.drop(columns=list(GROUP_COLUMNS) + ["trial_index", "source"]))
         frames = list(result) if isinstance(result, tuple) else [result]
         for frame in frames:
-            frame.insert(0, "actuator", actuator)
-            frame.insert(0, "study", study)
+            for name, value in reversed(list(zip(GROUP_COLUMNS, keys, strict=True))):
+                frame.insert(0, name, value)
         outputs.append(frames)
     if not outputs:
         return []
@@ -111,6 +114,7 @@ def _analyze(data_dir: Path, out_dir: Path, include_simulated: bool, step: Progr
         raise NoSessionsError(f"no tracking or reaching trial under {data_dir} could be analysed: {reasons}")
     metrics = table.frame
     tables_dir, figures_dir = out_dir / "tables", out_dir / "figures"
+    _clear_previous_results(out_dir, tables_dir, figures_dir)
     written: dict[str, Path] = {}
 
     step("statistics 1/2 study 1 paired tests")
@@ -176,3 +180,18 @@ def _figures(table: MetricsTable, sessions: list[SessionData], summary: pd.DataF
     notes += calibration_notes
     return paths, notes
 
+
+def _clear_previous_results(out_dir: Path, tables_dir: Path, figures_dir: Path) -> None:
+    """Remove what an earlier analysis wrote here, so no stale table or figure survives a re-run.
+
+    Only this package's own outputs are removed (``tables/``, ``figures/``, ``report.md``).
+    """
+    if not out_dir.is_dir():
+        return  # nothing to clear; creating the folder reports any problem
+    try:
+        for folder in (tables_dir, figures_dir):
+            if folder.is_dir():
+                shutil.rmtree(folder)
+        (out_dir / "report.md").unlink(missing_ok=True)
+    except OSError as error:
+        raise AnalysisError(f"cannot clear the previous results in {out_dir}: {error.strerror}") from error

@@ -106,10 +106,12 @@ def second_derivative(x: np.ndarray, rate_hz: float, window_s: float = ACCEL_WIN
     return signal.savgol_filter(data, n, polyorder, deriv=2, delta=1.0 / rate_hz, mode="interp")
 
 
-def xcorr_lag_s(reference: np.ndarray, measured: np.ndarray, rate_hz: float, max_lag_s: float) -> float:
+def xcorr_lag_s(reference: np.ndarray, measured: np.ndarray, rate_hz: float, max_lag_s: float,
+                max_lead_s: float | None = None) -> float:
     """Delay of ``measured`` behind ``reference`` at the cross-correlation peak (Section IV-A).
 
-    For every integer delay ``k`` within ``+-max_lag_s`` the Pearson
+    For every integer delay ``k`` from ``-max_lead_s`` (default ``max_lag_s``)
+    to ``+max_lag_s`` the Pearson
     correlation of ``reference[i]`` with ``measured[i + k]`` over their
     overlap is computed (sums from an FFT cross-correlation and running sums,
     so a shrinking overlap does not pull the peak toward zero, unlike the raw
@@ -124,13 +126,13 @@ def xcorr_lag_s(reference: np.ndarray, measured: np.ndarray, rate_hz: float, max
     if ref.shape != mea.shape or ref.ndim != 1:
         raise AnalysisError(f"reference and measured must be 1-D of equal length, got {ref.shape} and {mea.shape}")
     n = ref.size
-    max_lag = int(math.floor(max_lag_s * rate_hz))
-    max_lag = min(max_lag, n // 2)
-    if max_lag < 1 or n < 4:
+    max_lag = min(int(math.floor(max_lag_s * rate_hz)), n // 2)
+    max_lead = min(int(math.floor((max_lag_s if max_lead_s is None else max_lead_s) * rate_hz)), n // 2)
+    if max_lag < 1 or max_lead < 0 or n < 4:
         raise AnalysisError(f"cannot estimate a lag from {n} samples with max lag {max_lag_s:g} s")
     if not (np.all(np.isfinite(ref)) and np.all(np.isfinite(mea))):
         raise AnalysisError("lag estimate needs finite signals")
-    lags = np.arange(-max_lag, max_lag + 1)
+    lags = np.arange(-max_lead, max_lag + 1)
     # c[k] = sum_i ref[i] * mea[i + k]; scipy's correlate(mea, ref) puts lag k at index k + n - 1
     full = signal.correlate(mea, ref, mode="full", method="auto")
     sxy = full[lags + n - 1]

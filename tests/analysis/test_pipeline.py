@@ -52,9 +52,9 @@ def test_all_tables_are_written_with_their_columns(result):
     assert list(metrics.columns) == list(TABLE_COLUMNS)
     assert set(metrics["study"]) == {STUDY1, STUDY2}
     assert not metrics["simulated"].any()
-    assert list(pd.read_csv(tables / "study1_paired_tests.csv").columns) == ["study", "actuator", *STUDY1_COLUMNS]
-    assert list(pd.read_csv(tables / "study2_models.csv").columns) == ["study", "actuator", *STUDY2_MODEL_COLUMNS]
-    assert list(pd.read_csv(tables / "study2_contrasts.csv").columns) == ["study", "actuator", *STUDY2_CONTRAST_COLUMNS]
+    assert list(pd.read_csv(tables / "study1_paired_tests.csv").columns) == ["study", "simulated", "actuator", *STUDY1_COLUMNS]
+    assert list(pd.read_csv(tables / "study2_models.csv").columns) == ["study", "simulated", "actuator", *STUDY2_MODEL_COLUMNS]
+    assert list(pd.read_csv(tables / "study2_contrasts.csv").columns) == ["study", "simulated", "actuator", *STUDY2_CONTRAST_COLUMNS]
     assert list(pd.read_csv(tables / "replication.csv").columns) == list(REPLICATION_COLUMNS)
     # study 1: 3 participants x 18 + 2 large-pouch sessions x 2; study 2: 3 x (8 + 6 + 6) - 1 truncated
     assert (metrics["study"] == STUDY1).sum() == 3 * 18 + 2 * 2
