@@ -88,7 +88,7 @@ def write_report(out_dir: Path, *, data_dir: Path, sessions: list[SessionData], 
         f"{len(sessions)} session(s) analysed ({simulated} simulated; simulated sessions "
         f"{'included on request' if include_simulated else 'excluded'}), {len(metrics)} metric rows.",
         "",
-        "Methods in brief: EMG band-pass 20-450 Hz (4th-order Butterworth, zero phase), 300 ms moving RMS, "
+        "Methods in brief: EMG band-pass 20-450 Hz (Butterworth, order 4 per edge, i.e. an 8th-order band-pass, applied forward and backward), 300 ms moving RMS, "
         "normalised to the session's MVC (Section V-A); lag at the cross-correlation peak over the period, "
         "NRMSE over the reference's peak-to-peak amplitude (Section IV-A); acceleration by a Savitzky-Golay "
         f"second derivative over {ACCEL_WINDOW_S:g} s; the first {TRANSIENT_FRACTION:.0%} of every tracking "

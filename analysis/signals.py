@@ -40,7 +40,7 @@ ACCEL_POLYORDER = 3
 def emg_envelope(emg_mv: np.ndarray, rate_hz: float) -> np.ndarray:
     """RMS envelope of raw EMG in mV (Section V-A).
 
-    Zero-phase 4th-order Butterworth band-pass 20-450 Hz (second-order
+    Zero-phase Butterworth band-pass 20-450 Hz (order 4 per edge: 8th-order band-pass) (second-order
     sections through ``scipy.signal.sosfiltfilt``, so the magnitude response is
     squared and there is no phase lag), then a centred 300 ms moving RMS whose
     window shrinks symmetrically at the ends. The computation lives in

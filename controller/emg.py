@@ -12,11 +12,11 @@ from scipy import signal
 
 EMG_BAND_HZ = (20.0, 450.0)
 RMS_WINDOW_S = 0.300
-_FILTER_ORDER = 4  # Butterworth order of the band-pass (applied forward-backward: zero phase)
+_FILTER_ORDER = 4  # scipy butter N for a band-pass: an 8th-order filter, applied forward-backward
 
 
 def bandpass_emg(emg_mv: np.ndarray, rate_hz: float, band_hz: tuple[float, float] = EMG_BAND_HZ) -> np.ndarray:
-    """Zero-phase 4th-order Butterworth band-pass along axis 0 (Section V-A: 20-450 Hz).
+    """Zero-phase Butterworth band-pass along axis 0 (Section V-A: 20-450 Hz), order 4 per edge.
 
     The upper edge is limited to 0.95 of Nyquist so the filter exists at any
     rate (at 1037 Hz Nyquist is 518.5 Hz and 450 Hz is kept).
