@@ -18,12 +18,14 @@ pyplot, no global backend change) and ``write_design_study`` renders with Agg.
 from __future__ import annotations
 
 import math
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from ._validate import positive
 from .errors import ModelError
 
 __all__ = ["CASES", "effort_response", "plot_effort_response", "write_design_study", "FILE_STEM"]
@@ -38,14 +40,9 @@ _DEFAULT_F_HZ = np.logspace(math.log10(0.05), 1.0, 200)
 _PARAMS = ("f_hz", "k", "b", "kp", "muscle_rise_s", "actuator_cutoff_hz", "alpha")
 
 
-def _positive(name: str, value: float) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError) as error:
-        raise ModelError(f"effort_response {name}: not a number ({value!r})") from error
-    if not math.isfinite(value) or value <= 0.0:
-        raise ModelError(f"effort_response {name}: must be a finite number > 0, got {value}")
-    return value
+
+
+_positive_param = partial(positive, "effort_response")
 
 
 def effort_response(
@@ -72,8 +69,8 @@ def effort_response(
     f = np.asarray(f_hz, dtype=float)
     if f.ndim != 1 or f.size == 0 or not np.all(np.isfinite(f)) or np.any(f <= 0):
         raise ModelError("effort_response f_hz: needs a non-empty 1-D array of finite frequencies > 0 Hz")
-    k, b, kp = _positive("k", k), _positive("b", b), _positive("kp", kp)
-    rise, cutoff = _positive("muscle_rise_s", muscle_rise_s), _positive("actuator_cutoff_hz", actuator_cutoff_hz)
+    k, b, kp = _positive_param("k", k), _positive_param("b", b), _positive_param("kp", kp)
+    rise, cutoff = _positive_param("muscle_rise_s", muscle_rise_s), _positive_param("actuator_cutoff_hz", actuator_cutoff_hz)
     alpha = float(alpha)
     if not math.isfinite(alpha) or not 0.0 < alpha <= 1.0:
         raise ModelError(f"effort_response alpha: must lie in (0, 1], got {alpha}")

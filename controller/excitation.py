@@ -22,10 +22,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 from scipy import signal
 
+from ._validate import positive
 from .errors import ControllerError
 
 __all__ = ["Excitation", "calibration_excitation"]
@@ -91,11 +93,9 @@ class Excitation:
         raise ControllerError(f"Excitation: no segment {name!r}; segments are {names}")
 
 
-def _positive(name: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise ControllerError(f"calibration_excitation {name}: must be a finite number > 0, got {value}")
-    return value
+
+
+_positive_param = partial(positive, "calibration_excitation", error=ControllerError)
 
 
 def calibration_excitation(
@@ -117,14 +117,14 @@ def calibration_excitation(
     ControllerError naming the argument when a setting is out of range (chirp end at or
     above the Nyquist frequency, fewer than two loops, a loop shorter than 8 samples...).
     """
-    max_flex = _positive("max_flex_kpa", max_flex_kpa)
-    max_ext = _positive("max_ext_kpa", max_ext_kpa)
-    dt = _positive("dt", dt)
-    period = _positive("loop_period_s", loop_period_s)
-    f0 = _positive("chirp_start_hz", chirp_start_hz)
-    f1 = _positive("chirp_end_hz", chirp_end_hz)
-    chirp_s = _positive("chirp_duration_s", chirp_duration_s)
-    fraction = _positive("chirp_amplitude_fraction", chirp_amplitude_fraction)
+    max_flex = _positive_param("max_flex_kpa", max_flex_kpa)
+    max_ext = _positive_param("max_ext_kpa", max_ext_kpa)
+    dt = _positive_param("dt", dt)
+    period = _positive_param("loop_period_s", loop_period_s)
+    f0 = _positive_param("chirp_start_hz", chirp_start_hz)
+    f1 = _positive_param("chirp_end_hz", chirp_end_hz)
+    chirp_s = _positive_param("chirp_duration_s", chirp_duration_s)
+    fraction = _positive_param("chirp_amplitude_fraction", chirp_amplitude_fraction)
     if isinstance(loops, bool) or not isinstance(loops, int | np.integer) or loops < 2:
         raise ControllerError(f"calibration_excitation loops: must be an integer >= 2, got {loops!r}")
     if fraction > 1.0:

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize, signal
 
+from ._validate import positive
 from .errors import IdentificationError, ModelError
 
 __all__ = [
@@ -76,12 +77,7 @@ class DiscreteTF:
         den_t = _coefficients(den, "den")
         if den_t[0] == 0.0:
             raise ModelError("DiscreteTF den: den[0] is 0; the leading denominator coefficient must be nonzero")
-        try:
-            dt_f = float(dt)
-        except (TypeError, ValueError) as error:
-            raise ModelError(f"DiscreteTF dt: not a number ({dt!r})") from error
-        if not math.isfinite(dt_f) or dt_f <= 0.0:
-            raise ModelError(f"DiscreteTF dt: must be a finite sample time > 0 s, got {dt_f}")
+        dt_f = positive("DiscreteTF", "dt", dt, what="sample time", unit=" s")
         if den_t[0] != 1.0:
             scale = den_t[0]
             num_t = tuple(v / scale for v in num_t)
@@ -416,12 +412,7 @@ def fit_output_error(
     """
     if nb < 1 or na < 1:
         raise ModelError(f"fit_output_error: nb and na must be >= 1, got nb={nb}, na={na}")
-    try:
-        dt_f = float(dt)
-    except (TypeError, ValueError) as error:
-        raise ModelError(f"fit_output_error dt: not a number ({dt!r})") from error
-    if not math.isfinite(dt_f) or dt_f <= 0:
-        raise ModelError(f"fit_output_error dt: must be a finite sample time > 0 s, got {dt_f}")
+    dt_f = positive("fit_output_error", "dt", dt, what="sample time", unit=" s")
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)
     _check_data(u, y, dt_f, nb + na, segment)

@@ -25,8 +25,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from functools import partial
 from typing import Any
 
+from ._validate import positive
 from .errors import ModelError
 
 __all__ = ["StabilityReport", "stability_margin", "characteristic_root"]
@@ -56,11 +58,6 @@ class StabilityReport:
         return data
 
 
-def _positive(name: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise ModelError(f"stability_margin {name}: must be a finite number > 0, got {value}")
-    return value
 
 
 def characteristic_root(alpha: float, lam: float, k: float, b: float, kp: float) -> float:
@@ -69,6 +66,9 @@ def characteristic_root(alpha: float, lam: float, k: float, b: float, kp: float)
     if margin == 0.0:
         return -math.inf
     return -(kp / margin + k) / b
+
+
+_positive_param = partial(positive, "stability_margin")
 
 
 def stability_margin(
@@ -91,11 +91,11 @@ def stability_margin(
     alpha_f = float(alpha)
     if not math.isfinite(alpha_f) or not 0.0 < alpha_f <= 1.0:
         raise ModelError(f"stability_margin alpha: must lie in (0, 1], got {alpha_f}")
-    k_f, b_f, kp_f = _positive("k", k), _positive("b", b), _positive("kp", kp)
+    k_f, b_f, kp_f = _positive_param("k", k), _positive_param("b", b), _positive_param("kp", kp)
     if (lam is None) == (fit_nrmse is None):
         raise ModelError("stability_margin: give exactly one of lam and fit_nrmse")
     if lam is not None:
-        lam_f = _positive("lam", lam)
+        lam_f = _positive_param("lam", lam)
         source = "given"
     else:
         nrmse = float(fit_nrmse)
