@@ -1,7 +1,7 @@
 """Error tree of the studyrunner package."""
 from __future__ import annotations
 
-__all__ = ["StudyRunnerError", "PlanError", "SessionStoreError", "SessionExistsError", "TrialAborted", "SafetyError", "LoopError"]
+__all__ = ["OPERATOR_ABORT", "StudyRunnerError", "PlanError", "SessionStoreError", "SessionExistsError", "TrialAborted", "SafetyError", "LoopError"]
 
 
 class StudyRunnerError(RuntimeError):
@@ -34,3 +34,7 @@ class TrialAborted(StudyRunnerError):
     def __init__(self, reason: str):
         self.reason = reason
         super().__init__(reason)
+
+
+OPERATOR_ABORT = "operator abort (Ctrl-C)"
+"""The end reason of a trial or session stopped by the operator's Ctrl-C."""

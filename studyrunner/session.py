@@ -35,7 +35,7 @@ from hardware.errors import UnknownBackendError
 from . import __version__
 from .clock import RealClock, SimClock
 from .display import open_display
-from .errors import StudyRunnerError, TrialAborted
+from .errors import OPERATOR_ABORT, StudyRunnerError, TrialAborted
 from .fileio import atomic_write_bytes, sha256_file
 from .mvc import mvc_peak_mv
 from .observer import RunObserver
@@ -70,6 +70,11 @@ class SessionOutcome:
     resume_command: str | None = None
     trials_complete: int = 0
     trials_total: int = 0
+
+    @property
+    def interrupted(self) -> bool:
+        """Stopped by the operator's Ctrl-C (as opposed to a fault or a failed step)."""
+        return self.reason == OPERATOR_ABORT
 
 
 def start_session(protocol_path: str | Path, participant_id: str, options: RunOptions, *,
@@ -179,7 +184,7 @@ class _SessionExecution:
         except KeyboardInterrupt:
             self.store.log_event("operator_abort", "Ctrl-C between trials")
             self.store.finish_session("aborted")
-            return self.outcome("aborted", "operator abort (Ctrl-C)")
+            return self.outcome("aborted", OPERATOR_ABORT)
         except BaseException:
             self.store.finish_session("aborted")  # resumable whatever happened; then report it
             raise

@@ -30,7 +30,7 @@ from data_schema.session import LoopTiming, PlannedTrial, Segment, TrialRecord, 
 from hardware.errors import HardwareError
 
 from .emgsync import CounterClockMap
-from .errors import SafetyError, StudyRunnerError, TrialAborted
+from .errors import OPERATOR_ABORT, SafetyError, StudyRunnerError, TrialAborted
 from .loop import run_fixed_rate
 from .observer import LiveStatus, RunObserver
 from .safety import PressureLimiter, SensorWatch
@@ -172,7 +172,7 @@ class TrialRunner:
                     status, reason = "aborted", f"safety: {error}"
                     stats = getattr(error, "loop_stats", None)
                 except KeyboardInterrupt as error:
-                    status, reason = "aborted", "operator abort (Ctrl-C)"
+                    status, reason = "aborted", OPERATOR_ABORT
                     stats = getattr(error, "loop_stats", None)
                 finally:
                     self._stop_hardware()
@@ -243,5 +243,5 @@ def _reason(error: BaseException) -> str:
     if isinstance(error, TrialAborted):
         return error.reason
     if isinstance(error, KeyboardInterrupt):
-        return "operator abort (Ctrl-C)"
+        return OPERATOR_ABORT
     return f"{type(error).__name__}: {error}"

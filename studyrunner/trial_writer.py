@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 from data_schema.channels import EMG_UNIT, KIN_COLUMNS, KIN_UNITS
 from data_schema.session import PlannedTrial, TrialRecord, TrialSidecar
 
-from .errors import SessionStoreError, TrialAborted
+from .errors import OPERATOR_ABORT, SessionStoreError, TrialAborted
 from .fileio import atomic_write_bytes, sha256_file
 from .streams import StreamWriter
 
@@ -36,7 +36,7 @@ class TrialWriter:
     (columns ``KIN_COLUMNS``), ``emg`` the ``emg.tsv`` stream (``t`` plus one
     column per channel) or None, ``record`` the manifest's TrialRecord.
     Leaving the ``with`` block without :meth:`finish` aborts the trial (data
-    kept): the reason is a TrialAborted's reason, "interrupted by operator"
+    kept): the reason is a TrialAborted's reason, ``OPERATOR_ABORT``
     for Ctrl-C, the exception otherwise.
     """
 
@@ -70,7 +70,7 @@ class TrialWriter:
         elif isinstance(exc, TrialAborted):
             reason = exc.reason
         elif isinstance(exc, KeyboardInterrupt):
-            reason = "interrupted by operator (Ctrl-C)"
+            reason = OPERATOR_ABORT
         else:
             reason = f"{type(exc).__name__}: {exc}"
         self.abort(reason)

@@ -27,4 +27,4 @@ def report_outcome(outcome, console) -> int:
     console.error(f"session stopped: {outcome.reason}")
     console.error(f"{outcome.trials_complete}/{outcome.trials_total} trials complete; data kept in {outcome.path}")
     console.error(f"to continue: {outcome.resume_command}")
-    return 130 if outcome.reason and "Ctrl-C" in outcome.reason else 3
+    return 130 if outcome.interrupted else 3
