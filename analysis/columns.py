@@ -26,6 +26,7 @@ __all__ = [
     "ID_COLUMNS",
     "METRICS_STUDY1",
     "METRICS_STUDY2",
+    "METRICS_STUDY2_DESCRIPTIVE",
     "METRIC_COLUMNS",
     "TRIAL_METRICS_COLUMNS",
     "STUDY1_CONDITIONS",
@@ -71,7 +72,12 @@ METRICS_STUDY2: tuple[str, ...] = (
 )
 """Study 2 metrics (Section V-A/V-B), in the order the tables list them."""
 
-METRIC_COLUMNS: tuple[str, ...] = METRICS_STUDY1 + METRICS_STUDY2
+METRICS_STUDY2_DESCRIPTIVE: tuple[str, ...] = ("reach_speed_deg_s",)
+"""Study 2 metrics summarised (condition summary, per-participant normalisation) but not modelled:
+the self-selected movement speed of the target-reaching task (Section V-A: "at a speed they were
+comfortable with")."""
+
+METRIC_COLUMNS: tuple[str, ...] = METRICS_STUDY1 + METRICS_STUDY2 + METRICS_STUDY2_DESCRIPTIVE
 """Every metric column of the per-trial metrics table (NaN where one does not apply)."""
 
 TRIAL_METRICS_COLUMNS: tuple[str, ...] = ID_COLUMNS + METRIC_COLUMNS
@@ -94,8 +100,11 @@ STUDY2_CONTRASTS: tuple[tuple[str, str], ...] = (
     ("dynamic", "none"),
     ("dynamic", "static"),
     ("dynamic_nolpv", "none"),
+    ("dynamic", "dynamic_nolpv"),
 )
-"""Pairwise condition contrasts of study 2 (Section V-B), ``(a, b)`` meaning a - b."""
+"""Pairwise condition contrasts of study 2 (Section V-B), ``(a, b)`` meaning a - b: each assisted
+condition against no control, and between controllers (static vs dynamic at every speed, dynamic
+vs dynamic without the LPV filter where that condition ran, 8 deg/s; Fig. 6b's black marks)."""
 
 REACHING_TRAJECTORY = "reaching"
 """``trajectory`` of the target-reaching trials (Section V-A)."""
@@ -106,8 +115,11 @@ TEST_NAMES: tuple[str, ...] = ("paired_t", "wilcoxon", "none")
 SHAPIRO_COLUMNS: tuple[str, ...] = ("n", "W", "p_unc")
 """Columns of :func:`analysis.stats.shapiro_wilk`."""
 
-_TEST_OUTCOME_COLUMNS: tuple[str, ...] = ("W", "p_shapiro", "test", "reason", "statistic", "p_unc")
-"""What a paired test found (Shapiro-Wilk, the test chosen and why, its statistic and p)."""
+_TEST_OUTCOME_COLUMNS: tuple[str, ...] = (
+    "W", "p_shapiro", "test", "reason", "statistic", "p_unc", "cohens_dz", "dz_ci_low", "dz_ci_high"
+)
+"""What a paired test found (Shapiro-Wilk, the test chosen and why, its statistic and p, the
+effect size d_z with its 95 % CI)."""
 
 PAIRED_TEST_COLUMNS: tuple[str, ...] = ("n", "n_dropped", "mean_x", "mean_y", *_TEST_OUTCOME_COLUMNS)
 """Columns of :func:`analysis.stats.paired_test`."""
@@ -124,6 +136,7 @@ STUDY1_COLUMNS: tuple[str, ...] = (
     "mean_dynamic",
     *_TEST_OUTCOME_COLUMNS,
     "p_bh",
+    "bh_family",
     "significant",
 )
 """Columns of :func:`analysis.stats.study1_paired_tests`."""
@@ -140,7 +153,11 @@ STUDY2_MODEL_COLUMNS: tuple[str, ...] = (
     "lrt_trial_p",
     "trial_slope",
     "trial_slope_se",
+    "trial_slope_df",
     "trial_slope_p",
+    "trial_slope_ci_low",
+    "trial_slope_ci_high",
+    "inference",
     "var_participant",
     "var_residual",
     "n_participants",
@@ -158,9 +175,14 @@ STUDY2_CONTRAST_COLUMNS: tuple[str, ...] = (
     "contrast",
     "estimate",
     "se",
+    "df",
     "statistic",
     "p_unc",
     "p_bh",
+    "bh_family",
+    "ci_low",
+    "ci_high",
+    "inference",
     "none_mean_pred",
     "percent_change_vs_none",
     "significant",
@@ -168,7 +190,9 @@ STUDY2_CONTRAST_COLUMNS: tuple[str, ...] = (
 )
 """Columns of the contrasts table of :func:`analysis.mixed.study2_tables`."""
 
-FIXED_EFFECT_COLUMNS: tuple[str, ...] = ("term", "estimate", "se", "statistic", "p_unc")
+FIXED_EFFECT_COLUMNS: tuple[str, ...] = (
+    "term", "estimate", "se", "df", "statistic", "p_unc", "ci_low", "ci_high", "inference"
+)
 """Columns of ``LMMFit.fixed_effects()`` / ``LMMSelection.fixed_effects()`` (analysis.mixed)."""
 
 COLUMN_MEANING: dict[str, str] = {
@@ -191,6 +215,10 @@ COLUMN_MEANING: dict[str, str] = {
     "tracking_rmse_deg": "RMSE between reference and wrist angle, degrees",
     "accel_mean_abs_deg_s2": "mean absolute wrist angular acceleration, deg/s^2",
     "finish_time_s": "time to complete the target-reaching sequence, s",
+    "reach_speed_deg_s": (
+        "self-selected reaching speed: mean over the targets of the distance from the wrist to the "
+        "target's tolerance band when it appeared over the time to first come within it, deg/s"
+    ),
     # test tables
     "n": "number of complete observations (pairs for paired tests) the test used",
     "n_dropped": "number of pairs dropped because one or both values were NaN",
@@ -202,10 +230,27 @@ COLUMN_MEANING: dict[str, str] = {
     "test": "which test ran: paired_t, wilcoxon, or none when the input was degenerate",
     "reason": "why that test (or model) was chosen, or why none could be run",
     "statistic": (
-        "test statistic: t (paired_t), min(W+, W-) signed-rank sum (wilcoxon, as scipy), "
-        "Wald z (study 2 contrasts)"
+        "test statistic: t (paired_t), min(W+, W-) signed-rank sum (wilcoxon, as scipy); "
+        "study 2 estimates and contrasts: t = estimate / se (inference satterthwaite) or Wald z (wald)"
     ),
-    "p_bh": "Benjamini-Hochberg adjusted p-value within the family named in the table's docs",
+    "cohens_dz": (
+        "Cohen's d_z of the paired differences x - y (static - dynamic in study 1): mean over SD, "
+        "NaN with fewer than 3 pairs or no spread (computed whichever test ran)"
+    ),
+    "dz_ci_low": "lower end of the exact 95 % CI of d_z (noncentral t inversion; assumes normal differences)",
+    "dz_ci_high": "upper end of that interval",
+    "df": (
+        "degrees of freedom of the t reference: Satterthwaite's (inference satterthwaite, as R lmerTest), "
+        "inf for Wald z (normal reference)"
+    ),
+    "ci_low": "lower end of the 95 % confidence interval of the estimate (t quantile with df, or z for wald)",
+    "ci_high": "upper end of that interval",
+    "inference": "how estimates are tested: satterthwaite (t, Satterthwaite df) or wald (z)",
+    "p_bh": "Benjamini-Hochberg adjusted p-value within the family named in bh_family",
+    "bh_family": (
+        "the Benjamini-Hochberg family of p_bh: every test of one metric at one trajectory (study 1: the "
+        "static/dynamic pairs; study 2: the contrasts, vs no control and between controllers), with its size"
+    ),
     "significant": "p_bh < alpha (0.05)",
     "metric": "metric column the row is about",
     "pair": "study 1 model pair, static-dynamic, e.g. S1-D1",
@@ -223,7 +268,10 @@ COLUMN_MEANING: dict[str, str] = {
     "lrt_trial_p": "chi-square p-value of that test",
     "trial_slope": "REML estimate of the trial coefficient (metric units per trial; reference condition if the interaction is kept)",
     "trial_slope_se": "its standard error",
-    "trial_slope_p": "its Wald p-value",
+    "trial_slope_df": "its degrees of freedom (Satterthwaite, or inf for wald)",
+    "trial_slope_p": "its two-sided p-value (t with trial_slope_df, or Wald z)",
+    "trial_slope_ci_low": "lower end of its 95 % confidence interval",
+    "trial_slope_ci_high": "upper end of its 95 % confidence interval",
     "var_participant": "REML random-intercept variance of the final model",
     "var_residual": "REML residual variance of the final model",
     "n_participants": "participants with at least one value of the metric",
@@ -233,7 +281,10 @@ COLUMN_MEANING: dict[str, str] = {
     "warnings": "warnings caught while fitting, '; '-separated",
     # study 2 contrasts table
     "contrast": "condition difference 'a - b'",
-    "estimate": "REML estimate of the difference of model-predicted means (at the mean trial number)",
+    "estimate": (
+        "REML estimate of the difference of model-predicted means at the mean trial number "
+        "(contrasts), or of the coefficient (fixed-effects table), metric units"
+    ),
     "se": "its standard error",
     "none_mean_pred": "model-predicted mean of the no-assistance condition at the mean trial number",
     "percent_change_vs_none": "100 * estimate / none_mean_pred (for 'dynamic - static': the difference of the two percent changes)",

@@ -37,8 +37,9 @@ from matplotlib.figure import Figure
 
 from controller import design_study as _design
 
-from .columns import METRIC_COLUMNS, REFERENCE_CONDITION, trajectory_sort_key
+from .columns import trajectory_sort_key
 from .figures_catalog import figure_title
+from .normalised import PARTICIPANT_KEYS, participant_changes, participant_means
 from .tables import significance_mark, write_csv
 
 __all__ = [
@@ -160,42 +161,6 @@ def _finite(value: float) -> float:
 
 
 # --- participants ----------------------------------------------------------------------
-
-PARTICIPANT_KEYS: tuple[str, ...] = ("actuator", "trajectory", "condition", "metric", "participant")
-"""Columns that identify one participant's point: :func:`participant_means` adds ``value``."""
-
-
-def participant_means(metrics: pd.DataFrame, study: str) -> pd.DataFrame:
-    """Each participant's mean of every metric per actuator, trajectory and condition (trials averaged).
-
-    The values behind ``condition_summary.csv``'s mean +- SD (Sections IV-B, V-B): one row per
-    :data:`PARTICIPANT_KEYS` with ``value``; metrics a participant has no value of are left out.
-    """
-    part = pick(metrics, study=study)
-    columns = [*PARTICIPANT_KEYS, "value"]
-    if part.empty:
-        return pd.DataFrame(columns=columns)
-    keys = ["actuator", "trajectory", "condition", "participant"]
-    names = [m for m in METRIC_COLUMNS if m in part.columns]
-    means = part.assign(participant=part["participant"].astype(str)).groupby(keys, sort=True)[names].mean()
-    long = means.reset_index().melt(id_vars=keys, value_vars=names, var_name="metric", value_name="value")
-    return long.dropna(subset=["value"])[columns].reset_index(drop=True)
-
-
-def participant_changes(means: pd.DataFrame) -> pd.DataFrame:
-    """Each participant's percent change against their own no-control mean (the points of Figs. 7-8).
-
-    ``value = 100 (mean_condition / mean_none - 1)`` per actuator, trajectory and metric; NaN
-    where the participant has no no-control value or it is zero. No-control rows are left out.
-    """
-    keys = ["actuator", "trajectory", "metric", "participant"]
-    reference = means.loc[means["condition"] == REFERENCE_CONDITION, [*keys, "value"]]
-    merged = means.loc[means["condition"] != REFERENCE_CONDITION].merge(
-        reference.rename(columns={"value": "reference"}), on=keys, how="left")
-    base = merged["reference"].where(merged["reference"] != 0)
-    merged["value"] = 100.0 * (merged["value"] / base - 1.0)
-    return merged[[*PARTICIPANT_KEYS, "value"]].reset_index(drop=True)
-
 
 def draw_participants(marks: Marks, points: pd.DataFrame, x: list[float], join: list[str]) -> None:
     """Each participant's values as points at ``x`` (their bars), joined within each ``join`` group.

@@ -41,6 +41,13 @@ class FigureKind:
 FIGURE_KINDS: tuple[FigureKind, ...] = (
     FigureKind("effort_response", "Fig. 2b",
                "Frequency-domain design study of the static and dynamic controllers, Eq. 10 (Fig. 2b)."),
+    FigureKind("chirp_transfer_function", "Fig. 4b right",
+               "Empirical transfer function of the calibration chirp from the static map's output v to theta "
+               "(Welch cross-spectral estimate, with coherence) beside the fitted P(z) of D3, per pouch, "
+               "{detail} (Fig. 4b right)."),
+    FigureKind("inverse_filter_bode", "Fig. 4c",
+               "Bode plots of the inverse filter: F(z)P(z) and F(z) of D3 per pouch against the reference "
+               "model M(z) of Eq. 17, {detail} (Fig. 4c)."),
     FigureKind("nrmse_lag_by_model", "Fig. 5a",
                "NRMSE and normalised lag per model and frequency: mean +- SD bars, each participant's value "
                "joined across the static/dynamic pair, pairs' tests marked (Fig. 5a)."),

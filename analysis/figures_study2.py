@@ -129,24 +129,51 @@ def _participants(metrics: pd.DataFrame, study: str, actuator: str, trajectory: 
     return means.drop(columns="actuator")
 
 
+def _normalised_rows(data: pd.DataFrame, points: pd.DataFrame) -> pd.DataFrame:
+    """Mean +- SD over participants of each one's percent change vs their own no control (Section V-B-1)."""
+    rows = []
+    for _, row in data.loc[data["condition"] != REFERENCE_CONDITION].iterrows():
+        values = points.loc[points["condition"] == row["condition"], "value"].dropna()
+        rows.append({**row.to_dict(), "n_participants": int(values.size),
+                     "mean": float(values.mean()) if values.size else math.nan,
+                     "sd": float(values.std(ddof=1)) if values.size > 1 else math.nan})
+    return pd.DataFrame(rows)
+
+
 def fig6_acceleration(summary: pd.DataFrame, contrasts: pd.DataFrame, metrics: pd.DataFrame, out_dir: Path,
                       study: str, actuator: str = "small_pouch", trajectory: str = "triangle_8dps") -> list[Path]:
-    """Fig. 6b: mean absolute acceleration per condition at 8 deg/s (Section V-B-1), participants joined."""
+    """Fig. 6b: mean absolute acceleration per condition at 8 deg/s (Section V-B-1), participants joined.
+
+    Left: the raw values (mean +- SD over participants); right: each condition normalised to the
+    participant's own no control, as the paper does ("We normalized each of the controller
+    conditions with the no control case"), as percent change (mean +- SD over participants).
+    The CSV's ``panel`` column says which (``raw``, ``normalised``).
+    """
     metric = "accel_mean_abs_deg_s2"
     data = _metric_rows(summary, contrasts, study, actuator, metric, trajectory)
     if data.empty:
         return []
     points = _participants(metrics, study, actuator, trajectory, metric)
+    changes = pick(_changes(metrics, study, actuator), trajectory=trajectory, metric=metric)
+    normalised = _normalised_rows(data, changes)
     between = value_of(contrasts, "p_bh", study=study, actuator=actuator, metric=metric, trajectory=trajectory,
                        contrast=contrast_label("dynamic", "static"))
-    fig = new_figure(4.4, 3.6)
-    ax = fig.subplots()
-    _condition_bars(ax, data, points, between)
-    ax.set_ylabel("mean |acceleration| (deg/s$^2$)")
+    fig = new_figure(7.6, 3.6)
+    ax_raw, ax_norm = fig.subplots(1, 2)
+    _condition_bars(ax_raw, data, points, between)
+    ax_raw.set_ylabel("mean |acceleration| (deg/s$^2$)")
+    ax_raw.set_title("raw", fontsize=9)
+    if not normalised.empty:
+        _condition_bars(ax_norm, normalised, changes, between)
+        ax_norm.axhline(0.0, color="black", lw=0.6)
+    ax_norm.set_ylabel("change vs own no control (%)")
+    ax_norm.set_title("normalised to no control", fontsize=9)
     title = f"smoothness at {trajectory.replace('triangle_', '')} (points: participants)"
-    ax.set_title(figure_title("acceleration_by_condition", title), fontsize=10)
-    return save_figure(fig, with_layers(data, points), out_dir, study_stem(study, "acceleration_by_condition"),
-                       bottom_in=0.75)
+    fig.suptitle(figure_title("acceleration_by_condition", title), fontsize=10)
+    table = pd.concat([with_layers(data, points).assign(panel="raw"),
+                       with_layers(normalised, changes).assign(panel="normalised")], ignore_index=True)
+    table = table[["panel", *[c for c in table.columns if c != "panel"]]]
+    return save_figure(fig, table, out_dir, study_stem(study, "acceleration_by_condition"), bottom_in=0.75)
 
 
 def _changes(metrics: pd.DataFrame, study: str, actuator: str) -> pd.DataFrame:

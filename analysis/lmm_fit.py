@@ -24,6 +24,27 @@ How a fit is made, and why:
   test. Every other statsmodels warning is recorded.
 - Fixed effects are named as lme4 names them (``(Intercept)``,
   ``conditionstatic``, ``trial``, ``conditionstatic:trial``).
+
+Inference on a linear combination ``L' beta`` of the fixed effects
+(:meth:`LMMFit.test`): estimate and standard error come from statsmodels'
+t test (``LikelihoodModelResults.t_test``, the method
+``MixedLMResults.t_test`` calls, with ``L`` padded with zeros for the
+variance parameters as it does) given the covariance of lme4 and lmerTest,
+``C = (X' V^-1 X)^-1`` at the REML variances. ``MixedLMResults.t_test``
+itself uses ``cov_params()``, the inverse of statsmodels' joint observed
+Hessian of fixed effects and variances, whose cross terms vanish in
+balanced data only (there it gives lme4's SEs) and not otherwise (0.5 % off
+lme4 on ``tests/analysis/r/lmm_unbalanced.csv``); REML estimates ``beta`` by GLS
+given ``V``, and ``C`` is its covariance, so ``C`` is passed as ``cov_p``.
+The reference distribution is chosen by ``inference``:
+
+- ``"satterthwaite"`` (default): t with Satterthwaite degrees of freedom, as
+  R lmerTest reports them (:mod:`analysis.satterthwaite`);
+- ``"wald"``: the standard normal (Wald z, the reference of statsmodels'
+  own p-values), ``df`` reported as infinite.
+
+Both give a two-sided p-value and a 95 % confidence interval
+``estimate -/+ q_0.975 se`` with the t (or normal) quantile.
 """
 
 from __future__ import annotations
@@ -39,22 +60,28 @@ import pandas as pd
 import statsmodels.formula.api as smf
 from scipy import optimize
 from scipy import stats as sps
+from statsmodels.base.model import LikelihoodModelResults
 
 from .columns import FIXED_EFFECT_COLUMNS, REFERENCE_CONDITION, STUDY2_CONDITIONS
 from .errors import AnalysisError
+from .satterthwaite import Satterthwaite
 
 __all__ = [
     "MIN_PARTICIPANTS",
     "SINGULAR_THETA",
     "MODEL_TERMS",
+    "INFERENCE_METHODS",
+    "CI_LEVEL",
+    "P_FLOOR",
     "LMMFit",
     "PreparedData",
     "prepare_lmm_data",
     "fit_prepared",
     "fit_lmm",
+    "check_inference",
+    "design_row",
     "fixed_effects",
-    "fixed_effects_table",
-    "wald_test",
+    "reference_test",
 ]
 
 MIN_PARTICIPANTS = 3
@@ -79,7 +106,14 @@ _LEVEL = re.compile(r"\[T\.(?P<level>[^\]]+)\]")
 
 
 P_FLOOR = float(np.finfo(float).tiny)
-"""Smallest p reported (2.2e-308): a Wald p that underflows to 0 means p below this."""
+"""Smallest p reported (2.2e-308): a p-value that underflows to 0 means p below this."""
+
+INFERENCE_METHODS: tuple[str, ...] = ("satterthwaite", "wald")
+"""Values of ``inference``: t with Satterthwaite df (default, as lmerTest) or Wald z."""
+
+CI_LEVEL = 0.95
+"""Coverage of the confidence intervals of estimates and contrasts."""
+
 
 def _term_name(name: str) -> str:
     """statsmodels/patsy coefficient name -> lme4's (``conditionstatic:trial``)."""
@@ -94,39 +128,64 @@ def _term_name(name: str) -> str:
     return f"condition{match.group('level')}" + (":trial" if "trial" in rest else "")
 
 
-def wald_test(estimate: float, variance: float) -> tuple[float, float, float]:
-    """Wald z test of a linear combination: ``(se, z, p)``, ``p = 2 (1 - Phi(|z|))``.
-
-    The normal reference is statsmodels' for ``MixedLMResults.pvalues``; lme4
-    gives no p-values, and Satterthwaite df (lmerTest) are not used. A p-value
-    that underflows is reported as ``P_FLOOR`` (read it as "p < 2.2e-308").
-    """
-    se = float(np.sqrt(variance)) if variance > 0 else np.nan
-    z = estimate / se if se > 0 else np.nan
-    p = float(2.0 * sps.norm.sf(abs(z))) if np.isfinite(z) else np.nan
-    if p == 0.0:  # below double precision (|z| > ~38): report the smallest normal double, not 0
-        p = P_FLOOR
-    return se, float(z), p
-
-
-def fixed_effects(result: Any) -> tuple[list[str], np.ndarray, np.ndarray]:
-    """lme4-style names, estimates and REML/ML covariance of the fixed effects."""
-    names = [_term_name(n) for n in result.model.exog_names]
-    beta = np.asarray(result.fe_params, dtype=float)
-    cov = np.asarray(result.cov_params(), dtype=float)[: len(names), : len(names)]
-    return names, beta, cov
-
-
-def fixed_effects_table(result: Any) -> pd.DataFrame:
-    """Coefficients of a ``MixedLMResults`` with Wald tests (:data:`~analysis.columns.FIXED_EFFECT_COLUMNS`)."""
-    names, beta, cov = fixed_effects(result)
-    rows = []
-    for j, name in enumerate(names):
-        se, z, p = wald_test(float(beta[j]), float(cov[j, j]))
-        rows.append(
-            {"term": name, "estimate": float(beta[j]), "se": se, "statistic": z, "p_unc": p}
+def check_inference(inference: str) -> str:
+    """``inference`` if it is one of :data:`INFERENCE_METHODS`, else :class:`~analysis.errors.AnalysisError`."""
+    if inference not in INFERENCE_METHODS:
+        raise AnalysisError(
+            f"inference must be one of {', '.join(INFERENCE_METHODS)}, got {inference!r}"
         )
-    return pd.DataFrame(rows, columns=list(FIXED_EFFECT_COLUMNS))
+    return inference
+
+
+def reference_test(estimate: float, se: float, df: float) -> dict[str, float]:
+    """Two-sided test and 95 % CI of ``estimate`` with standard error ``se`` (Section V-A).
+
+    .. math:: T = \\hat\\theta / \\mathrm{se}, \\quad p = 2 P(|T_\\nu| > |T|), \\quad
+              \\mathrm{CI} = \\hat\\theta \\mp q_{\\nu}(0.975)\\, \\mathrm{se},
+
+    ``T_nu`` a t variable with ``df = nu`` degrees of freedom, the standard
+    normal for ``df = inf`` (Wald z). Returns ``statistic``, ``p_unc``,
+    ``ci_low``, ``ci_high``; NaN where ``se`` or ``df`` is not a positive
+    number. A p-value that underflows is reported as :data:`P_FLOOR` (read
+    it as "p < 2.2e-308").
+
+    Examples
+    --------
+    >>> round(reference_test(2.0, 1.0, np.inf)["p_unc"], 4)
+    0.0455
+    """
+    out = dict.fromkeys(("statistic", "p_unc", "ci_low", "ci_high"), np.nan)
+    if not (se > 0.0 and df > 0.0 and np.isfinite(se) and np.isfinite(estimate)):
+        return out
+    dist = sps.norm() if np.isinf(df) else sps.t(df)
+    statistic = estimate / se
+    p = float(2.0 * dist.sf(abs(statistic)))
+    if p == 0.0:  # below double precision: report the smallest normal double, not 0
+        p = P_FLOOR
+    half = float(dist.ppf(0.5 + CI_LEVEL / 2.0)) * se
+    out.update(statistic=float(statistic), p_unc=p, ci_low=estimate - half, ci_high=estimate + half)
+    return out
+
+
+def fixed_effects(result: Any) -> tuple[list[str], np.ndarray]:
+    """lme4-style names and estimates of the fixed effects of a ``MixedLMResults``."""
+    names = [_term_name(n) for n in result.model.exog_names]
+    return names, np.asarray(result.fe_params, dtype=float)
+
+
+def design_row(names: Sequence[str], level: str, trial: float) -> np.ndarray:
+    """Fixed-effect design row (lme4 term ``names``) of condition ``level`` at trial number ``trial``."""
+    row = np.zeros(len(names))
+    for j, name in enumerate(names):
+        if name == "(Intercept)":
+            row[j] = 1.0
+        elif name == "trial":
+            row[j] = trial
+        elif name == f"condition{level}":
+            row[j] = 1.0
+        elif name == f"condition{level}:trial":
+            row[j] = trial
+    return row
 
 
 def _r_formula(metric: str, kind: str) -> str:
@@ -226,20 +285,82 @@ class LMMFit:
     theta: float = np.nan
     warnings: list[str] = field(default_factory=list)
     error: str | None = None
+    _satterthwaite: Satterthwaite | None = field(default=None, init=False, repr=False)
 
     @property
     def label(self) -> str:
         """``"ML condition * trial"`` style name used in messages."""
         return f"{'REML' if self.reml else 'ML'} {MODEL_TERMS[self.kind]}"
 
-    def fixed_effects(self) -> pd.DataFrame:
-        """Coefficients with Wald z tests, columns :data:`analysis.columns.FIXED_EFFECT_COLUMNS`.
+    @property
+    def satterthwaite(self) -> Satterthwaite:
+        """Covariance ``C`` and Satterthwaite df of this fit (made once; singular: ``tau^2 = 0``).
 
-        Empty when there is no fit.
+        Its df use the REML information, so they belong to REML fits only
+        (:meth:`test` refuses them for an ML fit); ``C`` is the covariance
+        lme4 reports for either.
         """
         if self.result is None:
+            raise AnalysisError(f"{self.label} has no fit: {self.error}")
+        if self._satterthwaite is None:
+            model = self.result.model
+            self._satterthwaite = Satterthwaite(
+                np.asarray(model.exog, dtype=float),
+                np.asarray(model.endog, dtype=float),
+                np.asarray(model.groups),
+                float(self.result.scale),
+                float(np.asarray(self.result.cov_re)[0, 0]),
+                boundary=self.singular,
+            )
+        return self._satterthwaite
+
+    def test(self, weights: np.ndarray, inference: str = "satterthwaite") -> dict[str, Any]:
+        """Test of ``L' beta`` for fixed-effect ``weights`` L (module docstring, Section V-A).
+
+        ``estimate`` and ``se`` from statsmodels' t test with the covariance
+        ``C = (X' V^-1 X)^-1`` (module docstring); ``df`` from
+        :class:`~analysis.satterthwaite.Satterthwaite` (``inference=
+        "satterthwaite"``) or infinite (``"wald"``); then
+        :func:`reference_test`. Keys are the contrast/fixed-effect column
+        names: estimate, se, df, statistic, p_unc, ci_low, ci_high, inference.
+        """
+        check_inference(inference)
+        if self.result is None:
+            raise AnalysisError(f"{self.label} has no fit: {self.error}")
+        if inference == "satterthwaite" and not self.reml:
+            raise AnalysisError(
+                f"{self.label}: Satterthwaite df are computed for REML fits only; use inference='wald'"
+            )
+        weights = np.asarray(weights, dtype=float).ravel()
+        results = getattr(self.result, "_results", self.result)  # statsmodels' unwrapped results
+        k_fe, k_all = int(results.k_fe), len(results.params)
+        if weights.size != k_fe:
+            raise AnalysisError(f"contrast needs {k_fe} weights, got {weights.size}")
+        padded = np.zeros((1, k_all))
+        padded[0, :k_fe] = weights
+        cov_p = np.zeros((k_all, k_all))
+        cov_p[:k_fe, :k_fe] = self.satterthwaite.cov_beta
+        contrast = LikelihoodModelResults.t_test(results, padded, cov_p=cov_p, use_t=False)
+        estimate = float(np.asarray(contrast.effect).ravel()[0])
+        se = float(np.asarray(contrast.sd).ravel()[0])
+        df = self.satterthwaite.df(weights) if inference == "satterthwaite" else np.inf
+        return {"estimate": estimate, "se": se, "df": df,
+                **reference_test(estimate, se, df), "inference": inference}
+
+    def fixed_effects(self, inference: str = "satterthwaite") -> pd.DataFrame:
+        """Coefficients with t (Satterthwaite df) or Wald z tests and 95 % CIs.
+
+        One :meth:`test` per coefficient; columns
+        :data:`analysis.columns.FIXED_EFFECT_COLUMNS`. Empty when there is no
+        fit.
+        """
+        check_inference(inference)
+        if self.result is None:
             return pd.DataFrame(columns=list(FIXED_EFFECT_COLUMNS))
-        return fixed_effects_table(self.result)
+        names = [_term_name(n) for n in self.result.model.exog_names]
+        unit = np.eye(len(names))
+        rows = [{"term": name, **self.test(unit[j], inference)} for j, name in enumerate(names)]
+        return pd.DataFrame(rows, columns=list(FIXED_EFFECT_COLUMNS))
 
 
 def fit_prepared(frame: pd.DataFrame, metric: str, kind: str, reml: bool, reference: str) -> LMMFit:

@@ -35,6 +35,7 @@ index), the learning-effect regressor of Section V-A.
 from __future__ import annotations
 
 __all__ = [
+    "reach_speed_deg_s",
     "TRANSIENT_FRACTION",
     "TRACE_COLUMNS",
     "TABLE_COLUMNS",
@@ -141,6 +142,8 @@ def trial_metrics(trial: TrialData, mvc_mv: dict[str, float] | None) -> dict[str
         finish = trial.sidecar.results.get("finish_time_s")
         if isinstance(finish, int | float) and not isinstance(finish, bool) and math.isfinite(finish):
             out["finish_time_s"] = float(finish)
+        tolerance = (trial.sidecar.reference or {}).get("tolerance_deg", DEFAULT_TOLERANCE_DEG)
+        out["reach_speed_deg_s"] = reach_speed_deg_s(t, theta, target, float(tolerance))
 
     accel = second_derivative(theta, rate_hz)
     out["accel_mean_abs_deg_s2"] = float(np.mean(np.abs(accel[keep])))
@@ -279,6 +282,41 @@ def _number_trials(frame: pd.DataFrame) -> pd.DataFrame:
     frame["trial"] = frame["trial"] + offsets.reindex(
         pd.MultiIndex.from_frame(frame[[*keys, "session"]])).to_numpy()
     return frame
+
+
+DEFAULT_TOLERANCE_DEG = 2.5
+"""Target tolerance when ``trial.json`` gives none (Section V-A: "within 2.5 deg of the target")."""
+
+
+def reach_speed_deg_s(t_s: np.ndarray, theta_deg: np.ndarray, target_deg: np.ndarray, tolerance_deg: float) -> float:
+    """Self-selected reaching speed of one target-reaching trial, deg/s (Section V-A).
+
+    "The users were told to move to each of the targets at a speed they were comfortable with"
+    (Section V-A). For each target (a run of samples with one ``target_deg``), the distance from
+    the wrist to the target's tolerance band when it appeared, ``|target - theta| - tolerance``,
+    over the time until the wrist first came within the band; the trial's value is the mean over
+    its targets. Targets that appeared with the wrist already inside the band, or were never
+    reached (timeouts), have no movement to time and are left out; NaN when none is left.
+    """
+    t_s, theta, target = (np.asarray(a, dtype=float) for a in (t_s, theta_deg, target_deg))
+    ok = np.isfinite(t_s) & np.isfinite(theta) & np.isfinite(target)
+    t_s, theta, target = t_s[ok], theta[ok], target[ok]
+    if t_s.size < 2:
+        return math.nan
+    starts = np.flatnonzero(np.r_[True, target[1:] != target[:-1]])
+    ends = np.r_[starts[1:], target.size]
+    speeds = []
+    for start, end in zip(starts, ends, strict=True):
+        distance = abs(target[start] - theta[start]) - tolerance_deg
+        if distance <= 0.0:
+            continue
+        inside = np.flatnonzero(np.abs(theta[start:end] - target[start]) <= tolerance_deg)
+        if inside.size == 0:
+            continue
+        elapsed = t_s[start + inside[0]] - t_s[start]
+        if elapsed > 0.0:
+            speeds.append(distance / elapsed)
+    return float(np.mean(speeds)) if speeds else math.nan
 
 
 def _reference_shape(trial: TrialData) -> tuple[str, float]:

@@ -25,8 +25,14 @@ optimum) is in :mod:`analysis.lmm_fit`.
 
 Contrasts are differences of model-predicted means at the mean trial number
 of the data (the same value for every contrast; with the interaction kept the
-condition difference depends on the trial), Wald z tests with the REML
-covariance of the fixed effects.
+condition difference depends on the trial). Their estimates and standard
+errors come from statsmodels' t test on the REML fit, given lme4's
+covariance ``(X' V^-1 X)^-1`` of the fixed effects (why not statsmodels'
+``cov_params()``: :mod:`analysis.lmm_fit`); by
+default they are t tests with Satterthwaite degrees of freedom, as R's
+lmerTest reports them (``inference="satterthwaite"``, see
+:mod:`analysis.satterthwaite`), or Wald z tests (``inference="wald"``), each
+with a 95 % confidence interval (:meth:`analysis.lmm_fit.LMMFit.test`).
 """
 
 from __future__ import annotations
@@ -53,11 +59,11 @@ from .columns import (
 from .errors import AnalysisError
 from .lmm_fit import (
     LMMFit,
+    check_inference,
+    design_row,
     fit_prepared,
     fixed_effects,
-    fixed_effects_table,
     prepare_lmm_data,
-    wald_test,
 )
 from .stats import bh_correct
 
@@ -80,7 +86,10 @@ class LMMSelection:
     ``MixedLMResults`` of the final model; ``converged`` is True when every
     fit used converged; ``singular`` refers to the final fit; ``warnings``
     and ``reasons`` are readable sentences; ``trial_ref`` is the mean trial
-    number at which contrasts are evaluated.
+    number at which contrasts are evaluated; ``inference`` ("satterthwaite"
+    or "wald") is how the fixed effects, contrasts and trial slope are
+    tested; ``final_fit`` is the :class:`~analysis.lmm_fit.LMMFit` behind
+    ``result``.
     """
 
     metric: str
@@ -98,7 +107,13 @@ class LMMSelection:
     singular: bool = False
     warnings: list[str] = field(default_factory=list)
     reasons: list[str] = field(default_factory=list)
-    result: Any = None
+    inference: str = "satterthwaite"
+    final_fit: LMMFit | None = None
+
+    @property
+    def result(self) -> Any:
+        """statsmodels ``MixedLMResults`` of the final REML model (None when not fitted)."""
+        return None if self.final_fit is None else self.final_fit.result
 
     @property
     def fitted(self) -> bool:
@@ -107,31 +122,21 @@ class LMMSelection:
 
     def _design_row(self, level: str, trial: float) -> np.ndarray:
         """Fixed-effect design row of ``level`` at trial number ``trial``."""
-        names, _, _ = fixed_effects(self.result)
-        row = np.zeros(len(names))
-        for j, name in enumerate(names):
-            if name == "(Intercept)":
-                row[j] = 1.0
-            elif name == "trial":
-                row[j] = trial
-            elif name == f"condition{level}":
-                row[j] = 1.0
-            elif name == f"condition{level}:trial":
-                row[j] = trial
-        return row
+        names, _ = fixed_effects(self.result)
+        return design_row(names, level, trial)
 
     def fixed_effects(self) -> pd.DataFrame:
-        """Coefficients of the final REML model (see :meth:`LMMFit.fixed_effects`)."""
+        """Coefficients of the final REML model, tested by ``inference`` (see :meth:`LMMFit.fixed_effects`)."""
         if not self.fitted:
             return pd.DataFrame(columns=list(FIXED_EFFECT_COLUMNS))
-        return fixed_effects_table(self.result)
+        return self.final_fit.fixed_effects(self.inference)
 
     @property
     def none_mean_pred(self) -> float:
         """Model-predicted mean of the reference condition at ``trial_ref`` (NaN if not fitted)."""
         if not self.fitted:
             return np.nan
-        _, beta, _ = fixed_effects(self.result)
+        _, beta = fixed_effects(self.result)
         return float(self._design_row(self.reference, self.trial_ref) @ beta)
 
     def contrasts(self, pairs: Sequence[tuple[str, str]] | None = None) -> pd.DataFrame:
@@ -140,9 +145,13 @@ class LMMSelection:
         For each ``(a, b)`` (default: :data:`analysis.columns.STUDY2_CONTRASTS`
         whose two levels occur in the data) the estimate is
         ``L beta`` with ``L = x(a, t) - x(b, t)``, ``x`` the fixed-effect
-        design row and ``t = trial_ref``; ``se = sqrt(L Sigma L')`` with
-        ``Sigma`` the REML covariance of the fixed effects; ``statistic`` the
-        Wald z and ``p_unc = 2 (1 - Phi(|z|))``. ``percent_change_vs_none``
+        design row and ``t = trial_ref``; estimate and ``se = sqrt(L C L')``
+        (``C = (X' V^-1 X)^-1`` the REML covariance of the fixed effects, as
+        lme4) come from statsmodels' t test. With ``inference="satterthwaite"``
+        ``statistic`` is t, ``df`` Satterthwaite's and ``p_unc = 2 P(T_df >
+        |t|)``; with ``"wald"`` it is z, ``df`` infinite and ``p_unc = 2 (1 -
+        Phi(|z|))``; ``ci_low``/``ci_high`` are the 95 % interval
+        ``estimate -/+ q_0.975 se`` (:meth:`LMMFit.test`). ``percent_change_vs_none``
         is ``100 * estimate / none_mean_pred``; for a contrast between two
         assisted conditions that is the difference of their percent changes.
         Rows that cannot be estimated (no fit, a level without data) have NaN
@@ -153,16 +162,15 @@ class LMMSelection:
         columns = [
             c
             for c in STUDY2_CONTRAST_COLUMNS
-            if c not in ("metric", "trajectory", "p_bh", "significant")
+            if c not in ("metric", "trajectory", "p_bh", "bh_family", "significant")
         ]
         rows = []
         reference_mean = self.none_mean_pred
-        if self.fitted:
-            _, beta, cov = fixed_effects(self.result)
         for a, b in pairs:
             row: dict[str, Any] = dict.fromkeys(columns, np.nan)
             row["contrast"] = contrast_label(a, b)
             row["note"] = ""
+            row["inference"] = self.inference
             absent = [lv for lv in (a, b) if lv not in self.levels_with_data]
             if not self.fitted:
                 row["note"] = "; ".join(self.reasons) or "no model"
@@ -172,27 +180,29 @@ class LMMSelection:
                 )
             else:
                 contrast = self._design_row(a, self.trial_ref) - self._design_row(b, self.trial_ref)
-                estimate = float(contrast @ beta)
-                se, z, p = wald_test(estimate, float(contrast @ cov @ contrast))
-                row.update(estimate=estimate, se=se, statistic=z, p_unc=p)
+                row.update(self.final_fit.test(contrast, self.inference))
                 row["none_mean_pred"] = reference_mean
                 if reference_mean != 0.0:
-                    row["percent_change_vs_none"] = 100.0 * estimate / reference_mean
+                    row["percent_change_vs_none"] = 100.0 * row["estimate"] / reference_mean
             rows.append(row)
         return pd.DataFrame(rows, columns=columns)
 
     @property
-    def trial_slope(self) -> dict[str, float] | None:
-        """``{"estimate", "se", "p"}`` of the REML trial coefficient, None when trial was dropped.
+    def trial_slope(self) -> dict[str, Any] | None:
+        """Test of the REML trial coefficient (:meth:`LMMFit.test`), None when trial was dropped.
 
-        With the interaction kept this is the slope in the reference condition.
+        Keys estimate, se, df, statistic, p (= ``p_unc``), ci_low, ci_high,
+        inference. With the interaction kept this is the slope in the
+        reference condition.
         """
         if not self.fitted or self.final_kind == "condition":
             return None
-        names, beta, cov = fixed_effects(self.result)
-        j = names.index("trial")
-        se, _, p = wald_test(float(beta[j]), float(cov[j, j]))
-        return {"estimate": float(beta[j]), "se": se, "p": p}
+        names, _ = fixed_effects(self.result)
+        weights = np.zeros(len(names))
+        weights[names.index("trial")] = 1.0
+        test = self.final_fit.test(weights, self.inference)
+        test["p"] = test.pop("p_unc")
+        return test
 
 
 def _lrt_step(step: str, full: LMMFit, reduced: LMMFit, alpha: float, what: str) -> dict[str, Any]:
@@ -232,6 +242,7 @@ def fit_selected_lmm(
     *,
     reference: str = REFERENCE_CONDITION,
     alpha: float = 0.05,
+    inference: str = "satterthwaite",
 ) -> LMMSelection:
     """Backward selection of the study 2 mixed model, then a REML refit (Section V-A).
 
@@ -242,7 +253,10 @@ def fit_selected_lmm(
        trial) and ends the selection.
     2. Otherwise the same test of ``condition + trial`` against ``condition``;
        ``p >= alpha`` drops trial.
-    3. The selected model is refitted by REML (``.result``).
+    3. The selected model is refitted by REML (``.result``); its
+       coefficients, contrasts and trial slope are tested by ``inference``
+       ("satterthwaite": t with Satterthwaite df, the default; "wald": z),
+       an unknown value raises :class:`~analysis.errors.AnalysisError`.
 
     ``data`` holds one trajectory's rows (columns participant, condition,
     trial, ``metric``); NaN metric rows are dropped. Degenerate data is
@@ -253,6 +267,7 @@ def fit_selected_lmm(
     """
     if not 0.0 < alpha < 1.0:
         raise AnalysisError(f"alpha must be in (0, 1), got {alpha}")
+    check_inference(inference)
     prepared = prepare_lmm_data(data, metric, reference)
     frame = prepared.frame
     selection = LMMSelection(
@@ -266,6 +281,7 @@ def fit_selected_lmm(
         trial_ref=float(frame["trial"].mean()) if len(frame) else np.nan,
         warnings=list(prepared.problems),
         reasons=list(prepared.problems),
+        inference=inference,
     )
     if prepared.fatal:
         selection.reasons.append(f"no model: {prepared.fatal}")
@@ -283,7 +299,7 @@ def fit_selected_lmm(
         return selection
     selection.final_kind = kind
     selection.final_formula = final.formula
-    selection.result = final.result
+    selection.final_fit = final
     selection.singular = final.singular
     selection.reasons.append(f"final model {final.formula} refitted by REML")
     return selection
@@ -329,12 +345,15 @@ def _model_row(selection: LMMSelection, trajectory: str) -> dict[str, Any]:
     slope = selection.trial_slope
     if slope is not None:
         row.update(
-            trial_slope=slope["estimate"], trial_slope_se=slope["se"], trial_slope_p=slope["p"]
+            trial_slope=slope["estimate"], trial_slope_se=slope["se"], trial_slope_df=slope["df"],
+            trial_slope_p=slope["p"], trial_slope_ci_low=slope["ci_low"],
+            trial_slope_ci_high=slope["ci_high"],
         )
     if selection.fitted:
         row["var_participant"] = float(np.asarray(selection.result.cov_re)[0, 0])
         row["var_residual"] = float(selection.result.scale)
     row.update(
+        inference=selection.inference,
         n_participants=selection.n_participants,
         n_obs=selection.n_obs,
         converged=selection.converged,
@@ -345,8 +364,16 @@ def _model_row(selection: LMMSelection, trajectory: str) -> dict[str, Any]:
     return row
 
 
+def bh_family(metric: str, trajectory: str, p_unc: pd.Series) -> str:
+    """The Benjamini-Hochberg family of a contrast, as the tables state it (Section V-A: "corrected
+    the P-values for multiple comparison between the control conditions for each reference
+    trajectory"): every contrast of one metric at one trajectory that has a p-value."""
+    m = int(np.isfinite(pd.to_numeric(p_unc, errors="coerce").to_numpy(dtype=float)).sum())
+    return f"{metric} at {trajectory}: {m} contrast{'s' if m != 1 else ''}"
+
+
 def study2_tables(
-    metrics: pd.DataFrame, *, alpha: float = 0.05
+    metrics: pd.DataFrame, *, alpha: float = 0.05, inference: str = "satterthwaite"
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Mixed-model tables of study 2 (Sections V-A, V-B).
 
@@ -354,13 +381,18 @@ def study2_tables(
     used. Every (metric, trajectory) pair with at least one value gets
     :func:`fit_selected_lmm` on that trajectory's rows; metrics all NaN at a
     trajectory (``finish_time_s`` outside reaching) are skipped.
+    ``inference`` chooses how estimates and contrasts are tested:
+    "satterthwaite" (default; t with Satterthwaite df as R lmerTest) or
+    "wald" (z); anything else raises :class:`~analysis.errors.AnalysisError`.
+    Every estimate and contrast has a 95 % confidence interval.
 
     Returns
     -------
     (models, contrasts) : tuple of pandas.DataFrame
         ``models`` has columns :data:`analysis.columns.STUDY2_MODEL_COLUMNS`,
         one row per (metric, trajectory); LRT columns are NaN for steps not
-        reached, trial_slope columns NaN when trial was dropped.
+        reached, trial_slope columns NaN when trial was dropped; ``inference``
+        names the method.
         ``contrasts`` has :data:`analysis.columns.STUDY2_CONTRAST_COLUMNS`,
         one row per contrast whose levels occur at that trajectory
         ("dynamic_nolpv - none" only where that level exists); ``p_bh`` is
@@ -369,6 +401,7 @@ def study2_tables(
         (:data:`analysis.columns.METRICS_STUDY2` order), trajectory, and
         contrast. Degenerate cases are reported in ``reason``/``note``.
     """
+    check_inference(inference)
     missing = [
         c
         for c in ("participant", "trajectory", "condition", "trial", *METRICS_STUDY2)
@@ -385,13 +418,14 @@ def study2_tables(
             at = study2.loc[study2["trajectory"].astype(str) == trajectory]
             if not pd.to_numeric(at[metric], errors="coerce").notna().any():
                 continue
-            selection = fit_selected_lmm(at, metric, alpha=alpha)
+            selection = fit_selected_lmm(at, metric, alpha=alpha, inference=inference)
             model_rows.append(_model_row(selection, trajectory))
             contrasts = selection.contrasts()
             contrasts.insert(0, "trajectory", trajectory)
             contrasts.insert(0, "metric", metric)
             contrasts["p_bh"] = bh_correct(contrasts["p_unc"].to_numpy(dtype=float))
             contrasts["significant"] = contrasts["p_bh"].to_numpy(dtype=float) < alpha
+            contrasts["bh_family"] = bh_family(metric, trajectory, contrasts["p_unc"])
             contrast_frames.append(contrasts)
     models = pd.DataFrame(model_rows, columns=list(STUDY2_MODEL_COLUMNS))
     if contrast_frames:

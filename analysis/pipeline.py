@@ -4,6 +4,7 @@ Layout written under ``out_dir``::
 
     tables/trial_metrics.csv          one row per tracking / reaching trial
     tables/condition_summary.csv      mean +- SD over participants per condition and trajectory
+    tables/study2_normalised_*.csv    study 2 conditions over each participant's no control (Section V-B)
     tables/study1_paired_tests.csv    Section IV-A tests (analysis.stats)
     tables/study2_models.csv          Section V-A mixed models (analysis.mixed)
     tables/study2_contrasts.csv       Section V-B contrasts (analysis.mixed)
@@ -21,6 +22,7 @@ Re-running on the same input rewrites identical CSV bytes.
 from __future__ import annotations
 
 import shutil
+from functools import partial
 
 __all__ = ["AnalysisResult", "analyze", "per_group", "RESULTS_MARKER", "RESULT_ENTRIES"]
 
@@ -31,11 +33,20 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import figures, figures_study1, figures_study2, figures_trials, trace_figures
+from . import (
+    figures,
+    figures_identification,
+    figures_study1,
+    figures_study2,
+    figures_trials,
+    trace_figures,
+)
 from .columns import STUDY1_COLUMNS, STUDY2_CONTRAST_COLUMNS, STUDY2_MODEL_COLUMNS
 from .errors import AnalysisError, NoSessionsError
+from .lmm_fit import check_inference
 from .metrics import TABLE_COLUMNS, MetricsTable, metrics_table
 from .mixed import study2_tables
+from .normalised import normalised_tables
 from .parallel import resolve_jobs, worker_pool
 from .published import REPLICATION_COLUMNS, SHIPPED_STUDIES, replication_table
 from .report import write_report
@@ -101,8 +112,17 @@ def _empty(columns: tuple[str, ...]) -> pd.DataFrame:
 
 
 def analyze(data_dir: Path | str, out_dir: Path | str, *, include_simulated: bool = False,
+            include_partial: bool = False, inference: str = "satterthwaite",
             progress: ProgressCallback | None = None, jobs: int | None = None) -> AnalysisResult:
     """Analyse every complete session under ``data_dir`` into ``out_dir`` (see the module docstring).
+
+    ``include_partial``: also sessions that stopped early, with their complete trials only (the
+    report lists the session as partial and every trial left out; by default such a session is
+    excluded, and listed).
+
+    ``inference``: how the study-2 mixed models' contrasts and coefficients are tested:
+    ``"satterthwaite"`` (t with Satterthwaite degrees of freedom, as R lmerTest) or ``"wald"``
+    (normal z); :data:`analysis.lmm_fit.INFERENCE_METHODS`.
 
     ``jobs``: worker processes that read the streams, compute the metrics and draw the figures
     (default: one per core, :func:`analysis.parallel.default_jobs`; 1 runs everything in this
@@ -116,17 +136,27 @@ def analyze(data_dir: Path | str, out_dir: Path | str, *, include_simulated: boo
     """
     data_dir, out_dir = Path(data_dir), Path(out_dir)
     workers = resolve_jobs(jobs)
+    check_inference(inference)
     try:
-        return _analyze(data_dir, out_dir, include_simulated, progress or (lambda message: None), workers)
+        return _analyze(data_dir, out_dir, _Options(include_simulated, include_partial, inference),
+                        progress or (lambda message: None), workers)
     except OSError as error:
         where = error.filename or out_dir
         raise AnalysisError(f"cannot write results to {where}: {error.strerror or error}") from error
 
 
-def _analyze(data_dir: Path, out_dir: Path, include_simulated: bool, step: ProgressCallback,
+@dataclass(frozen=True)
+class _Options:
+    include_simulated: bool
+    include_partial: bool
+    inference: str
+
+
+def _analyze(data_dir: Path, out_dir: Path, options: _Options, step: ProgressCallback,
              workers: int) -> AnalysisResult:
     step("sessions: searching")
-    sessions, exclusions = load_sessions(data_dir, include_simulated=include_simulated)
+    sessions, exclusions = load_sessions(data_dir, include_simulated=options.include_simulated,
+                                         include_partial=options.include_partial)
     step(f"sessions: {len(sessions)} found")
     with worker_pool(workers) as pool:
         passes = _session_passes(pool, sessions, step)
@@ -139,7 +169,7 @@ def _analyze(data_dir: Path, out_dir: Path, include_simulated: bool, step: Progr
         tables_dir, figures_dir = out_dir / "tables", out_dir / "figures"
         early = _early_tasks(_figure_calls(table, sessions, None, figures_dir), passes, sessions, figures_dir)
         futures = _submit(pool, early[:EARLY_AHEAD * workers])  # the workers draw while statistics run here
-        stats = _statistics(table.frame, tables_dir, step)
+        stats = _statistics(table.frame, tables_dir, step, options.inference)
         calls = _figure_calls(table, sessions, stats.inputs, figures_dir)
         futures |= _submit(pool, [((k, j), *call) for k, (_, entry, needs_none) in enumerate(calls)
                                   if not needs_none for j, call in enumerate(entry)])
@@ -148,7 +178,7 @@ def _analyze(data_dir: Path, out_dir: Path, include_simulated: bool, step: Progr
     step("report")
     report = write_report(out_dir, data_dir=data_dir, sessions=sessions, exclusions=exclusions, tables=stats.written,
                           figures=figure_paths, notes=notes, metrics=table.frame, replication=stats.replication,
-                          include_simulated=include_simulated, mvc_sources=table.mvc_sources)
+                          include_simulated=options.include_simulated, mvc_sources=table.mvc_sources)
     return AnalysisResult(out_dir=out_dir, report=report, tables=stats.written, figures=figure_paths,
                           sessions=sessions, exclusions=exclusions, metrics=table.frame, notes=notes)
 
@@ -175,18 +205,21 @@ class _Statistics:
     replication: pd.DataFrame | None
 
 
-def _statistics(metrics: pd.DataFrame, tables_dir: Path, step: ProgressCallback) -> _Statistics:
+def _statistics(metrics: pd.DataFrame, tables_dir: Path, step: ProgressCallback, inference: str) -> _Statistics:
     """Every table of ``tables/`` (Sections IV-A, V-A, V-B and the replication)."""
     written: dict[str, Path] = {}
     step("statistics 1/2 study 1 paired tests")
     written["trial_metrics"] = write_csv(metrics[list(TABLE_COLUMNS)], tables_dir / "trial_metrics.csv")
     summary = condition_summary(metrics)
     written["condition_summary"] = write_csv(summary, tables_dir / "condition_summary.csv")
+    people, normalised = normalised_tables(study_rows(metrics, 2))
+    written["study2_normalised_participants"] = write_csv(people, tables_dir / "study2_normalised_participants.csv")
+    written["study2_normalised_summary"] = write_csv(normalised, tables_dir / "study2_normalised_summary.csv")
     study1 = per_group(study_rows(metrics, 1), study1_paired_tests, STUDY1_COLUMNS)
     tests1 = study1[0] if study1 else _empty(STUDY1_COLUMNS)
     written["study1_paired_tests"] = write_csv(tests1, tables_dir / "study1_paired_tests.csv")
     step("statistics 2/2 study 2 mixed models")
-    study2 = per_group(study_rows(metrics, 2), study2_tables, STUDY2_MODEL_COLUMNS)
+    study2 = per_group(study_rows(metrics, 2), partial(study2_tables, inference=inference), STUDY2_MODEL_COLUMNS)
     models2 = study2[0] if study2 else _empty(STUDY2_MODEL_COLUMNS)
     contrasts2 = study2[1] if study2 else _empty(STUDY2_CONTRAST_COLUMNS)
     written["study2_models"] = write_csv(models2, tables_dir / "study2_models.csv")
@@ -211,11 +244,18 @@ def _figure_calls(table: MetricsTable, sessions: list[SessionData],
                   stats: tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame] | None,
                   out: Path) -> list[tuple[str, list[FigureCall], bool]]:
     """(progress name, drawing calls, whether it needs no statistics) of every study figure, study 1's
-    then study 2's, then Fig. 2b. Without ``stats`` only the ``early`` entries are usable."""
+    (Figs. 4b right and 4c, one call per participant, then Figs. 5a-b) then study 2's, then Fig. 2b.
+    Without ``stats`` only the ``early`` entries are usable."""
+
     summary, tests1, contrasts2 = stats if stats is not None else (None, None, None)
     metrics = table.frame
     calls: list[tuple[str, list[FigureCall], bool]] = []
     for study in sorted(study_rows(metrics, 1)["study"].unique()):
+        people = figures_identification.participant_sessions(sessions, study)
+        calls.append((f"Fig. 4b right {study}", [(figures_identification.fig4b_chirp_transfer, (group, out, study))
+                                                 for group in people], True))
+        calls.append((f"Fig. 4c {study}", [(figures_identification.fig4c_inverse_filter, (group, out, study))
+                                           for group in people], True))
         calls.append((f"Fig. 5a {study}", [(figures_study1.fig5a_model_comparison,
                                             (summary, tests1, metrics, out, study))], False))
         calls.append((f"Fig. 5b {study}", [(figures_study1.fig5b_pouch_comparison,

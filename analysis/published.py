@@ -20,7 +20,8 @@ beside it, for data from the shipped protocols (:data:`SHIPPED_STUDIES`).
 """
 from __future__ import annotations
 
-__all__ = ["PUBLISHED_COLUMNS", "REPLICATION_COLUMNS", "SHIPPED_STUDIES", "load_published", "replication_table"]
+__all__ = ["PUBLISHED_COLUMNS", "REPLICATION_COLUMNS", "SHIPPED_STUDIES", "CHANGE_TOLERANCE_POINTS",
+           "MEAN_TOLERANCE_FRACTION", "load_published", "replication_table", "reproduced"]
 
 import io
 import math
@@ -38,14 +39,21 @@ PUBLISHED_COLUMNS: tuple[str, ...] = (
 )
 REPLICATION_COLUMNS: tuple[str, ...] = (
     "study", "study_id", "actuator", "metric", "trajectory", "condition", "reference", "quantity",
-    "published", "published_p", "this_study", "this_p", "n_participants", "agrees", "source",
+    "published", "published_p", "this_study", "this_p", "n_participants", "agrees", "reproduced", "source",
 )
 """``published``: the paper's value with its relation (``-64``, ``<0.07``, ``~-70``, ``n.s.``);
 ``this_study``/``this_p``: our estimate and its p (p_bh for contrasts, Wald p for slopes; when
 the trial term was dropped the slope is empty and ``this_p`` is the likelihood-ratio p that dropped it);
 ``agrees``: for changes, slopes and differences, ``yes`` when direction and
 significance (p < 0.05) match the paper, ``no`` otherwise, empty when either
-side is missing; for means, empty."""
+side is missing; for means, empty. ``reproduced``: this study's verdict on the finding (see
+:func:`reproduced`): ``yes``, ``no``, or empty when this study has no estimate of it."""
+
+CHANGE_TOLERANCE_POINTS = 15.0
+"""A percent change is reproduced within this many percentage points of the published one (issue 13's
+criterion for the simulated participant)."""
+MEAN_TOLERANCE_FRACTION = 0.2
+"""A published mean (relation ``eq``/``approx``) is reproduced within this fraction of its value."""
 SHIPPED_STUDIES: dict[str, int] = {"study1_model_comparison": 1, "study2_assistance": 2}
 """study_id of the shipped protocols -> which of the paper's studies they replicate."""
 
@@ -108,6 +116,34 @@ def _agrees(published_value: float, published_significant: bool, value: float, p
     return "yes"
 
 
+def reproduced(quantity: str, relation: str, published_value: float, agrees: str, value: float) -> str:
+    """Whether this study reproduces one published finding: ``yes``, ``no`` or ``""`` (no estimate).
+
+    - a percent change vs a condition: direction and significance agree (``agrees``) and the value
+      is within :data:`CHANGE_TOLERANCE_POINTS` percentage points (the paper's own number when it
+      gives one; reported-as-n.s. findings without a number need only ``agrees``);
+    - a percent change vs the small pouch (no test in the paper): within the same points;
+    - a slope or a difference: ``agrees``;
+    - a mean: on the right side of a published bound (``lt``/``gt``), else within
+      :data:`MEAN_TOLERANCE_FRACTION` of the published value.
+    """
+    if not math.isfinite(value) and not (quantity in ("percent_change", "slope_per_trial", "difference") and agrees):
+        return ""
+    if quantity == "mean":
+        if relation == "lt":
+            return "yes" if value < published_value else "no"
+        if relation == "gt":
+            return "yes" if value > published_value else "no"
+        return "yes" if abs(value - published_value) <= MEAN_TOLERANCE_FRACTION * abs(published_value) else "no"
+    close = not math.isfinite(published_value) or (
+        math.isfinite(value) and abs(value - published_value) <= CHANGE_TOLERANCE_POINTS)
+    if quantity == "percent_change" and not agrees:  # vs the small pouch: no significance to compare
+        return "yes" if close else "no"
+    if quantity == "percent_change":
+        return "yes" if agrees == "yes" and close else "no"
+    return agrees
+
+
 def replication_table(summary: pd.DataFrame, contrasts: pd.DataFrame, models: pd.DataFrame) -> pd.DataFrame:
     """Each published number beside this study's estimate, for the shipped study ids present.
 
@@ -153,7 +189,9 @@ def replication_table(summary: pd.DataFrame, contrasts: pd.DataFrame, models: pd
                          "trajectory": pub["trajectory"], "condition": pub["condition"],
                          "reference": pub["reference"], "quantity": pub["quantity"],
                          "published": _published_text(pub), "published_p": pub["p_value"], "this_study": value,
-                         "this_p": p, "n_participants": n, "agrees": agrees, "source": pub["source"]})
+                         "this_p": p, "n_participants": n, "agrees": agrees,
+                         "reproduced": reproduced(pub["quantity"], pub["relation"], pub["value"], agrees, value),
+                         "source": pub["source"]})
     return pd.DataFrame(rows, columns=list(REPLICATION_COLUMNS))
 
 

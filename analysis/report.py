@@ -16,6 +16,7 @@ import pandas as pd
 
 from . import figures_catalog
 from .metrics import TRANSIENT_FRACTION
+from .published import CHANGE_TOLERANCE_POINTS, MEAN_TOLERANCE_FRACTION
 from .sessions import Exclusion, SessionData
 from .signals import ACCEL_WINDOW_S
 
@@ -87,16 +88,24 @@ def _figure_link(out_dir: Path, png: Path, label: str) -> str:
 
 
 def _figures(out_dir: Path, figures: list[Path]) -> list[str]:
-    """One line per figure; the calibration figures (Fig. 4b) share one line."""
+    """One line per figure; the figures drawn per session or per participant share one line per kind."""
     lines = ["", "## Figures", ""]
     pngs = sorted(p for p in figures if p.suffix == ".png")
     calibration = [p for p in pngs if p.stem.startswith("calibration_")]
     quality = [p for p in pngs if p.stem.startswith("quality_")]
-    for png in [p for p in pngs if p not in calibration and p not in quality]:
+    transfer = [p for p in pngs if "_chirp_transfer_function_sub-" in p.stem]
+    bode = [p for p in pngs if "_inverse_filter_bode_sub-" in p.stem]
+    grouped = {*calibration, *quality, *transfer, *bode}
+    for png in [p for p in pngs if p not in grouped]:
         rel = png.relative_to(out_dir).as_posix()
         lines.append(f"- {_figure_link(out_dir, png, rel)}: {figure_sentence(png.stem)}")
     for group, text in ((calibration, "Calibration loops u vs theta per participant and session, with the identified "
                                       "static maps when the models file loads (Fig. 4b): "),
+                        (transfer, "Empirical transfer function of the calibration chirp (Welch, with coherence) "
+                                   "beside the fitted P(z) of D3, per participant, one curve per pouch (Fig. 4b "
+                                   "right): "),
+                        (bode, "Bode plots of the inverse filter, F(z)P(z) against M(z), per participant, one "
+                               "curve per pouch (Fig. 4c): "),
                         (quality, "Recording quality per participant and session (loop lateness and overruns, EMG "
                                   "spectrum per channel with the power line, pressure command vs measured): ")):
         if group:
@@ -115,7 +124,8 @@ def _sessions(sessions: list[SessionData], metrics: pd.DataFrame, mvc_sources: d
     counts = metrics.groupby("source").size() if not metrics.empty else pd.Series(dtype=int)
     for session in sorted(sessions, key=lambda s: s.rel):
         lines.append(
-            f"| {_cell(session.study_id)} | {_cell(session.participant_id)} | {_cell(session.session_id)} | "
+            f"| {_cell(session.study_id)} | {_cell(session.participant_id)} | {_cell(session.session_id)}"
+            f"{' (partial: ' + session.manifest.status + ')' if session.partial else ''} | "
             f"{_cell(session.actuator)} | {session.simulated} | {_cell(session.manifest.software_version)} | "
             f"{int(counts.get(session.rel, 0))} | {_cell(mvc_sources.get(session.rel, ''))} |")
     return lines
@@ -135,7 +145,25 @@ def _exclusions(exclusions: list[Exclusion], notes: list[str]) -> list[str]:
 
 
 _REPLICATION_COLUMNS = ("study_id", "metric", "trajectory", "condition", "reference", "quantity", "published",
-                        "published_p", "this_study", "this_p", "n_participants", "agrees", "source")
+                        "published_p", "this_study", "this_p", "n_participants", "agrees", "reproduced", "source")
+
+
+def _verdict(replication: pd.DataFrame) -> list[str]:
+    """One line per study: how many published findings this study reproduces, and which it does not."""
+    lines = []
+    for study_id, rows in replication.groupby("study_id", sort=True):
+        judged = rows.loc[rows["reproduced"].isin(["yes", "no"])]
+        missed = judged.loc[judged["reproduced"] == "no"]
+        line = (f"**{study_id}: {int((judged['reproduced'] == 'yes').sum())} of {len(judged)} published findings "
+                f"reproduced**")
+        if len(rows) > len(judged):
+            line += f" ({len(rows) - len(judged)} without an estimate here)"
+        if not missed.empty:
+            line += "; not reproduced: " + ", ".join(
+                f"{r.metric} {r.trajectory} {r.condition}" + (f" vs {r.reference}" if r.reference else "")
+                for r in missed.itertuples())
+        lines.append(f"- {_cell(line)}.")
+    return lines
 
 
 def _replication(replication: pd.DataFrame | None) -> list[str]:
@@ -144,9 +172,14 @@ def _replication(replication: pd.DataFrame | None) -> list[str]:
     lines = ["", "## Replication of the published results", "",
              "Published value (Sections IV-B, V-B; `analysis/published_values.csv`) beside this study's "
              "estimate: percent changes and differences from the study 2 contrasts, means from the condition "
-             "summary. `agrees`: same direction and significance (p < 0.05).", "",
-             "| study | metric | trajectory | condition | vs | quantity | published | p | this study | p | n | agrees | source |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "summary. `agrees`: same direction and significance (p < 0.05). `reproduced`: the verdict on "
+             f"the finding: a change agrees and lies within {CHANGE_TOLERANCE_POINTS:g} percentage points of the "
+             f"published one, a mean within {100 * MEAN_TOLERANCE_FRACTION:g} % of it (or on the published side "
+             "of a bound), a slope or difference agrees.", "",
+             *_verdict(replication), "",
+             "| study | metric | trajectory | condition | vs | quantity | published | p | this study | p | n | agrees "
+             "| reproduced | source |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for _, row in replication.iterrows():
         lines.append("| " + " | ".join(_fmt(row[c]) for c in _REPLICATION_COLUMNS) + " |")
     return lines

@@ -175,7 +175,11 @@ def _from_manifest(name: str) -> property:
 
 @dataclass
 class SessionData:
-    """One complete session: manifest, where it lives and its complete trials."""
+    """One session: manifest, where it lives and its complete trials.
+
+    ``partial`` is True for a session that stopped early (status not ``complete``), loaded only
+    on request (``include_partial``): its complete trials are here, the rest in ``exclusions``.
+    """
 
     manifest: SessionManifest
     folder: Path
@@ -183,6 +187,7 @@ class SessionData:
     actuator: str
     trials: list[TrialData] = field(default_factory=list)
     exclusions: list[Exclusion] = field(default_factory=list)
+    partial: bool = False
 
     study_id = _from_manifest("study_id")
     participant_id = _from_manifest("participant_id")
@@ -203,26 +208,36 @@ def find_session_dirs(data_dir: Path) -> list[Path]:
     return sorted(set(found))
 
 
-def load_session(folder: Path, data_dir: Path) -> SessionData:
+def load_session(folder: Path, data_dir: Path, *, include_partial: bool = False) -> SessionData:
     """Load one session folder; raises :class:`StreamError` (or a subclass) when it cannot be used.
 
     Trials that are not complete, or whose sidecar is missing or malformed,
-    are recorded in ``SessionData.exclusions`` instead of raising.
+    are recorded in ``SessionData.exclusions`` instead of raising. A session that
+    stopped early (manifest status not ``complete``: aborted, or still ``running``
+    after a crash) raises unless ``include_partial``; then its complete trials are
+    loaded and the session is marked ``partial`` (and listed in its exclusions).
     """
     rel = _rel(folder, data_dir)
     manifest = _read_document(folder / MANIFEST_FILE, SessionManifest, "manifest")
-    if manifest.status != "complete":
+    partial = manifest.status != "complete"
+    if partial:
         done = sum(1 for t in manifest.trials if t.status == "complete")
-        raise StreamError(
-            f"session status is '{manifest.status}', not complete ({done} of {len(manifest.trials)} trials complete)"
-        )
+        counts = f"{done} of {len(manifest.trials)} trials complete"
+        if not include_partial:
+            raise StreamError(f"session status is '{manifest.status}', not complete ({counts}; "
+                              "--include-partial analyses its complete trials)")
     named_sim = is_simulated_session(folder.name)
     if named_sim != manifest.simulated:
         raise StreamError(
             f"folder name {'ends' if named_sim else 'does not end'} in 'sim' but {MANIFEST_FILE} says "
             f"simulated={manifest.simulated}"
         )
-    session = SessionData(manifest=manifest, folder=folder, rel=rel, actuator=_actuator(manifest, folder))
+    session = SessionData(manifest=manifest, folder=folder, rel=rel, actuator=_actuator(manifest, folder),
+                          partial=partial)
+    if partial:
+        session.exclusions.append(Exclusion(
+            "session", rel, f"partial: session status '{manifest.status}' ({counts}); only its complete trials "
+            "are analysed (--include-partial)"))
     for record in manifest.trials:
         for attempt in record.attempts:
             session.exclusions.append(Exclusion("trial", f"{rel}/{attempt}", "earlier attempt (trial re-run)"))
@@ -242,8 +257,12 @@ def load_session(folder: Path, data_dir: Path) -> SessionData:
     return session
 
 
-def load_sessions(data_dir: Path, *, include_simulated: bool = False) -> tuple[list[SessionData], list[Exclusion]]:
+def load_sessions(data_dir: Path, *, include_simulated: bool = False,
+                  include_partial: bool = False) -> tuple[list[SessionData], list[Exclusion]]:
     """All usable sessions under ``data_dir`` and everything excluded (sessions and trials).
+
+    ``include_partial``: also sessions that stopped early, their complete trials only
+    (:func:`load_session`); excluded by default, and listed either way.
 
     Raises :class:`NoSessionsError` when nothing can be analysed (the message
     gives the first reasons) and :class:`SimulatedOnlyError` when only
@@ -262,7 +281,7 @@ def load_sessions(data_dir: Path, *, include_simulated: bool = False) -> tuple[l
             excluded.append(Exclusion("session", rel, f"no {MANIFEST_FILE}"))
             continue
         try:
-            session = load_session(folder, data_dir)
+            session = load_session(folder, data_dir, include_partial=include_partial)
         except StreamError as error:
             excluded.append(Exclusion("session", rel, str(error)))
             continue

@@ -8,6 +8,9 @@ Wilcoxon Signed-Rank Test. We used a significance threshold of 0.05 and
 corrected the P-values [...] for each reference trajectory using the false
 discovery rate and Benjamini-Hochberg procedure." (Section IV-A)
 
+Beside each test the effect size Cohen's d_z of the paired differences is
+reported with an exact 95 % confidence interval (:func:`cohens_dz_ci`).
+
 One function is one test and returns a tidy DataFrame whose columns come from
 :mod:`analysis.columns`. Degenerate input (too few values, no variance) gives
 a :class:`DegenerateInputWarning` and NaN, never an exception; the table
@@ -38,12 +41,16 @@ __all__ = [
     "DegenerateInputWarning",
     "shapiro_wilk",
     "paired_test",
+    "cohens_dz_ci",
     "bh_correct",
     "study1_paired_tests",
 ]
 
 MIN_N = 3
 """Fewest values Shapiro-Wilk (and so the paired-test choice) accepts."""
+
+DZ_CI_LEVEL = 0.95
+"""Coverage of the confidence interval of Cohen's d_z."""
 
 EXACT_WILCOXON_MAX_N = 50
 """Largest number of non-zero differences for which the exact Wilcoxon null
@@ -127,6 +134,88 @@ def _wilcoxon(d: np.ndarray) -> tuple[float, float, str]:
     return float(result.statistic), float(result.pvalue), note
 
 
+def _illinois(func, lower: np.ndarray, upper: np.ndarray, tol: float = 1e-12,
+              max_iter: int = 200) -> np.ndarray:
+    """Roots of the decreasing ``func`` in ``[lower, upper]``, element-wise (Illinois regula falsi).
+
+    Brackets are widened (doubling) until ``func(lower) > 0 > func(upper)``.
+    """
+    a, b = lower.astype(float), upper.astype(float)
+    fa, fb = func(a), func(b)
+    for _ in range(60):
+        bad_a, bad_b = fa < 0.0, fb > 0.0
+        if not (bad_a.any() or bad_b.any()):
+            break
+        width = b - a
+        a = np.where(bad_a, a - width, a)
+        b = np.where(bad_b, b + width, b)
+        fa, fb = func(a), func(b)
+    for _ in range(max_iter):
+        c = np.where(fb != fa, b - fb * (b - a) / (fb - fa), 0.5 * (a + b))
+        fc = func(c)
+        crossed = np.sign(fc) != np.sign(fb)
+        fa, a = np.where(crossed, fb, 0.5 * fa), np.where(crossed, b, a)
+        b, fb = c, fc
+        if np.all((np.abs(b - a) <= tol * (1.0 + np.abs(b))) | (fc == 0.0)):
+            break
+    return b
+
+
+def cohens_dz_ci(dz: float | np.ndarray, n: int, level: float = DZ_CI_LEVEL) -> tuple[np.ndarray, np.ndarray]:
+    """Exact confidence interval of Cohen's d_z from ``n`` paired differences (Section IV-A).
+
+    With ``d_z = \\bar d / s_d`` (Cohen 1988; Lakens 2013, Front. Psychol.
+    4:863, Eq. 5) the paired t statistic is ``t = d_z \\sqrt n`` and follows a
+    noncentral t with ``n - 1`` degrees of freedom and noncentrality
+    ``\\delta \\sqrt n`` (``delta`` the population d_z) when the differences
+    are normal. The interval inverts that distribution (Steiger and Fouladi
+    1997, "Noncentrality interval estimation and the evaluation of
+    statistical models", in *What if there were no significance tests?*,
+    pp. 221-257; Cumming and Finch 2001, Educ. Psychol. Meas. 61:532-574;
+    for d_z: Algina and Keselman 2003, Educ. Psychol. Meas. 63:537-553):
+
+    .. math:: F_{n-1,\\lambda_L}(t) = \\tfrac{1+\\mathrm{level}}{2}, \\quad
+              F_{n-1,\\lambda_U}(t) = \\tfrac{1-\\mathrm{level}}{2}, \\quad
+              \\mathrm{CI} = [\\lambda_L, \\lambda_U] / \\sqrt n,
+
+    ``F`` the CDF of ``scipy.stats.nct``, decreasing in the noncentrality;
+    the roots are found by a bracketed regula falsi to 1e-12. Vectorised
+    over ``dz``; NaN where ``dz`` is not finite or ``n < 2``.
+
+    Examples
+    --------
+    >>> low, high = cohens_dz_ci(0.8, 10)
+    >>> round(float(low[0]), 3), round(float(high[0]), 3)
+    (0.065, 1.503)
+    """
+    if not 0.0 < level < 1.0:
+        raise AnalysisError(f"level must be in (0, 1), got {level}")
+    values = np.atleast_1d(np.asarray(dz, dtype=float))
+    low = np.full(values.shape, np.nan)
+    high = np.full(values.shape, np.nan)
+    ok = np.isfinite(values)
+    if n < 2 or not ok.any():
+        return low, high
+    df = n - 1
+    t = values[ok] * np.sqrt(n)
+    spread = 5.0 * np.sqrt(1.0 + t * t / (2.0 * df)) + 1.0
+    for target, out in (((1.0 + level) / 2.0, low), ((1.0 - level) / 2.0, high)):
+        root = _illinois(lambda nc, q=target: sps.nct.cdf(t, df, nc) - q, t - spread, t + spread)
+        out[ok] = root / np.sqrt(n)
+    return low, high
+
+
+def _cohens_dz(d: np.ndarray) -> dict[str, float]:
+    """``cohens_dz`` (mean over SD of ``d``) and its :func:`cohens_dz_ci`; NaN with < 3 values or no spread."""
+    out = {"cohens_dz": np.nan, "dz_ci_low": np.nan, "dz_ci_high": np.nan}
+    if d.size < MIN_N or np.ptp(d) == 0.0:
+        return out
+    dz = float(np.mean(d) / np.std(d, ddof=1))
+    low, high = cohens_dz_ci(dz, int(d.size))
+    out.update(cohens_dz=dz, dz_ci_low=float(low[0]), dz_ci_high=float(high[0]))
+    return out
+
+
 def paired_test(
     x: Sequence[float] | np.ndarray | pd.Series,
     y: Sequence[float] | np.ndarray | pd.Series,
@@ -148,6 +237,13 @@ def paired_test(
     two-sided. If the differences are all equal but not zero, normality cannot
     be tested and the Wilcoxon test is used.
 
+    The effect size is Cohen's d_z of the differences,
+
+    .. math:: d_z = \\bar d / s_d = t / \\sqrt n,
+
+    with its exact 95 % interval (:func:`cohens_dz_ci`), reported whichever
+    test ran (the interval assumes normal differences).
+
     Returns
     -------
     pandas.DataFrame
@@ -157,7 +253,9 @@ def paired_test(
         "wilcoxon" or "none"), ``reason``, ``statistic`` (t, or scipy's
         min(W+, W-)), ``p_unc``. Fewer than 3 pairs or all differences zero:
         a :class:`DegenerateInputWarning`, ``test`` "none", NaN statistic
-        and p, and the reason.
+        and p, and the reason; ``cohens_dz``, ``dz_ci_low``,
+        ``dz_ci_high`` (NaN with fewer than 3 pairs or no spread in the
+        differences).
 
     Examples
     --------
@@ -178,6 +276,7 @@ def paired_test(
         "reason": "",
         "statistic": np.nan,
         "p_unc": np.nan,
+        **_cohens_dz(xa - ya),
     }
     if n < MIN_N:
         row["reason"] = f"fewer than {MIN_N} complete pairs (n={n})"
@@ -232,8 +331,10 @@ def bh_correct(p: Sequence[float] | np.ndarray | pd.Series) -> np.ndarray:
 
     which is monotone in ``p`` and equals
     ``statsmodels.stats.multitest.multipletests(p, method="fdr_bh")[1]``
-    (Benjamini and Hochberg, 1995). NaN entries are not counted in ``m`` and
-    stay NaN in the output, which has the input's shape and order.
+    (Benjamini and Hochberg, 1995); computed by
+    ``scipy.stats.false_discovery_control(p, method="bh")`` on the finite
+    values. NaN entries are not counted in ``m`` and stay NaN in the output,
+    which has the input's shape and order.
 
     Examples
     --------
@@ -251,14 +352,8 @@ def bh_correct(p: Sequence[float] | np.ndarray | pd.Series) -> np.ndarray:
         raise AnalysisError(
             f"p-values must lie in [0, 1], got {chosen[(chosen < 0) | (chosen > 1)]}"
         )
-    m = chosen.size
-    if m:
-        order = np.argsort(chosen, kind="stable")
-        scaled = chosen[order] * m / np.arange(1, m + 1)
-        adjusted = np.minimum.accumulate(scaled[::-1])[::-1]
-        result = np.empty(m)
-        result[order] = np.minimum(adjusted, 1.0)
-        out[finite] = result
+    if chosen.size:
+        out[finite] = sps.false_discovery_control(chosen, method="bh")
     return out.reshape(values.shape)
 
 
@@ -327,9 +422,11 @@ def study1_paired_tests(metrics: pd.DataFrame, *, alpha: float = 0.05) -> pd.Dat
                 row["mean_dynamic"] = row.pop("mean_y")
                 family.append(row)
             adjusted = bh_correct([float(r["p_unc"]) for r in family])
+            m = int(np.isfinite(np.asarray([float(r["p_unc"]) for r in family], dtype=float)).sum())
             for row, p_bh in zip(family, adjusted, strict=True):
                 row["p_bh"] = float(p_bh)
                 row["significant"] = bool(p_bh < alpha)
+                row["bh_family"] = f"{metric} at {trajectory}: {m} pair{'s' if m != 1 else ''}"
             rows.extend(family)
     table = pd.DataFrame(rows, columns=list(STUDY1_COLUMNS))
     return table.astype({"n": int, "n_dropped": int, "significant": bool})

@@ -34,6 +34,7 @@ import pandas as pd
 from .columns import (
     METRICS_STUDY1,
     METRICS_STUDY2,
+    METRICS_STUDY2_DESCRIPTIVE,
     REFERENCE_CONDITION,
     STUDY1_CONDITIONS,
     STUDY1_PAIRS,
@@ -62,12 +63,14 @@ METRIC_LABELS: dict[str, str] = {
     "tracking_rmse_deg": "tracking RMSE",
     "accel_mean_abs_deg_s2": "mean absolute acceleration",
     "finish_time_s": "finish time",
+    "reach_speed_deg_s": "reaching speed",
 }
 METRIC_UNITS: dict[str, str] = {
     "torque_mean_abs_nm": "N m",
     "tracking_rmse_deg": "deg",
     "accel_mean_abs_deg_s2": "deg/s^2",
     "finish_time_s": "s",
+    "reach_speed_deg_s": "deg/s",
 }
 
 
@@ -120,7 +123,7 @@ def condition_summary(metrics: pd.DataFrame) -> pd.DataFrame:
     or ``METRICS_STUDY2``); a metric with no value in a group is left out.
     """
     rows = []
-    for study, metric_names in ((1, METRICS_STUDY1), (2, METRICS_STUDY2)):
+    for study, metric_names in ((1, METRICS_STUDY1), (2, METRICS_STUDY2 + METRICS_STUDY2_DESCRIPTIVE)):
         part = study_rows(metrics, study)
         if part.empty:
             continue
@@ -305,9 +308,14 @@ def _pouch_sentences(summary: pd.DataFrame, actuator: str) -> list[str]:
 
 def _study2_markdown(study: str, actuator: str, group: pd.DataFrame, models: pd.DataFrame,
                      contrasts: pd.DataFrame) -> list[str]:
-    lines = [f"## {study} ({actuator}): human-in-the-loop assistance (Section V-B)", ""]
+    lines = [f"## {study} ({actuator}): human-in-the-loop assistance (Section V-B)", "",
+             "Cells: mean +- SD over participants, then the mixed model's change vs no control with its mark; "
+             "p_bh is Benjamini-Hochberg over the contrasts of one metric at one trajectory (each assisted "
+             "condition vs no control and the controllers against each other, as `study2_contrasts.csv`'s "
+             "`bh_family` names them). Each participant's own normalisation to no control is in "
+             "`study2_normalised_summary.csv`.", ""]
     conditions = [c for c in STUDY2_CONDITIONS if c in set(group["condition"])]
-    for metric in METRICS_STUDY2:
+    for metric in METRICS_STUDY2 + METRICS_STUDY2_DESCRIPTIVE:
         part = group.loc[group["metric"] == metric]
         if part.empty:
             continue
@@ -340,6 +348,10 @@ def _change(contrasts: pd.DataFrame, metric: str, trajectory: str, condition: st
     return f"{row['percent_change_vs_none']:+.0f} %{significance_mark(row['p_bh'])}"
 
 
+_BETWEEN_CONTROLLERS = (("dynamic", "static", "Dynamic vs static"),
+                        ("dynamic", "dynamic_nolpv", "Dynamic vs dynamic without LPV"))
+
+
 def _study2_sentence(metric: str, trajectory: str, contrasts: pd.DataFrame, models: pd.DataFrame) -> str:
     parts = []
     for condition in ("static", "dynamic", "dynamic_nolpv"):
@@ -351,13 +363,14 @@ def _study2_sentence(metric: str, trajectory: str, contrasts: pd.DataFrame, mode
         parts.append(f"the {condition} controller {verb} the {METRIC_LABELS[metric]} by "
                      f"{abs(row['percent_change_vs_none']):.0f} % "
                      f"(p_bh = {_fmt_p(row['p_bh'])}{' ' + significance_mark(row['p_bh']) if significance_mark(row['p_bh']) else ', n.s.'})")
-    between = _one(contrasts, metric=metric, trajectory=trajectory, contrast=contrast_label("dynamic", "static"))
     text = ""
     if parts:
         text = f"For {trajectory}, relative to no control, " + "; ".join(parts) + "."
-    if between is not None and math.isfinite(between["p_bh"]):
-        same = "no significant difference" if not between["p_bh"] < 0.05 else "a significant difference"
-        text += f" Dynamic vs static: {same} (p_bh = {_fmt_p(between['p_bh'])})."
+    for a, b, label in _BETWEEN_CONTROLLERS:
+        between = _one(contrasts, metric=metric, trajectory=trajectory, contrast=contrast_label(a, b))
+        if between is not None and math.isfinite(between["p_bh"]):
+            same = "no significant difference" if not between["p_bh"] < 0.05 else "a significant difference"
+            text += f" {label}: {same} (p_bh = {_fmt_p(between['p_bh'])})."
     model = _one(models, metric=metric, trajectory=trajectory)
     if model is not None and isinstance(model["final_formula"], str) and "trial" in model["final_formula"]:
         text += (f" Trial number kept in the model: {_fmt(model['trial_slope'])} per trial "

@@ -1,11 +1,14 @@
-"""Dry runs of one protocol for many simulated participants at once (``studyrunner simulate-study``).
+"""Dry runs of a study's protocols for many simulated participants at once (``studyrunner simulate-study``).
 
 A lab sizes a study before anyone comes in: N simulated participants run the protocol
 exactly as ``studyrunner run --dry-run`` would (each its own session folder under
 ``data_dir``, its own calibration and identification, its own pseudo-randomised order), in
-``jobs`` worker processes. A participant's simulated person and trial order are functions
-of its id and the protocol, so the data do not depend on ``jobs`` or on which worker ran
-whom. Nothing here prints: ``progress`` gets one line per participant as each finishes.
+``jobs`` worker processes. With several protocols (study 1's small-pouch and large-pouch
+sessions, say) each participant runs them one after another, in the order given, in one
+worker, as a person comes in for one session after the other. A participant's simulated
+person and trial order are functions of its id and the protocol, so the data do not depend
+on ``jobs`` or on which worker ran whom. Nothing here prints: ``progress`` gets one line per
+participant as each finishes.
 """
 from __future__ import annotations
 
@@ -15,7 +18,7 @@ import multiprocessing
 import os
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,6 +73,16 @@ def _dry_run(protocol: str, participant_id: str, data_dir: str) -> ParticipantRu
                           time.perf_counter() - started, interrupted=outcome.interrupted)
 
 
+def _participant(protocols: tuple[str, ...], participant_id: str, data_dir: str) -> list[ParticipantRun]:
+    """One participant's sessions, one per protocol in order; none after one that was interrupted."""
+    runs = []
+    for protocol in protocols:
+        runs.append(_dry_run(protocol, participant_id, data_dir))
+        if runs[-1].interrupted:
+            break
+    return runs
+
+
 def _context() -> multiprocessing.context.BaseContext:
     """Fork when nothing else runs in this process (no re-import), else a fresh interpreter."""
     methods = multiprocessing.get_all_start_methods()
@@ -78,41 +91,56 @@ def _context() -> multiprocessing.context.BaseContext:
     return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
-def simulate_sessions(protocol: Path, participants: list[str], data_dir: Path, *, jobs: int | None = None,
+def simulate_sessions(protocols: Path | Sequence[Path], participants: list[str], data_dir: Path, *,
+                      jobs: int | None = None,
                       progress: Callable[[str], None] | None = None) -> list[ParticipantRun]:
-    """Dry-run ``protocol`` for every id in ``participants`` into ``data_dir``; results in id order.
+    """Dry-run ``protocols`` for every id in ``participants`` into ``data_dir``.
 
+    ``protocols``: one protocol or several, which each participant runs in the given order.
+    Returns one :class:`ParticipantRun` per session, in id order and, within an id, protocol order.
     ``jobs`` worker processes (default :func:`default_jobs`; 1 runs them one after another in
     this process). A participant whose session stops early is reported, not raised: the others
-    go on. The protocol is checked once, here, before any worker starts.
+    go on. Every protocol is checked once, here, before any worker starts.
     """
     from data_schema.protocol_io import load_protocol
 
-    load_protocol(protocol)  # a bad protocol is one clear error (ProtocolError), not one per worker
+    paths = (protocols,) if isinstance(protocols, str | Path) else tuple(protocols)
+    if not paths:
+        raise StudyRunnerError("simulate-study needs at least one protocol")
+    for path in paths:
+        load_protocol(path)  # a bad protocol is one clear error (ProtocolError), not one per worker
     workers = default_jobs() if jobs is None else jobs
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise StudyRunnerError(f"--jobs must be a positive number of worker processes, got {jobs!r}")
     say = progress or (lambda message: None)
-    args = [(str(protocol), pid, str(data_dir)) for pid in participants]
-    runs: dict[str, ParticipantRun] = {}
+    args = [(tuple(str(p) for p in paths), pid, str(data_dir)) for pid in participants]
+    runs: dict[str, list[ParticipantRun]] = {}
 
-    def finished(run: ParticipantRun) -> None:
-        runs[run.participant_id] = run
-        say(f"participant {len(runs)}/{len(participants)} {run.participant_id} {run.status} ({run.wall_s:.1f} s)")
-        if run.interrupted:  # Ctrl-C stopped that session (resumable): no participant is started after it
+    def finished(sessions: list[ParticipantRun]) -> None:
+        pid = sessions[0].participant_id
+        runs[pid] = sessions
+        wall = sum(r.wall_s for r in sessions)
+        if all(r.status == "complete" for r in sessions) and len(sessions) == len(paths):
+            status = "complete"
+        elif len(paths) == 1:
+            status = sessions[0].status
+        else:
+            status = "; ".join(f"{Path(p).stem} {r.status}" for p, r in zip(paths, sessions, strict=False))
+        say(f"participant {len(runs)}/{len(participants)} {pid} {status} ({wall:.1f} s)")
+        if sessions[-1].interrupted:  # Ctrl-C stopped that session (resumable): no participant is started after it
             raise KeyboardInterrupt
 
     if workers == 1 or len(participants) == 1:
         for call in args:
-            finished(_dry_run(*call))
+            finished(_participant(*call))
     else:
         pool = ProcessPoolExecutor(max_workers=min(workers, len(participants)), mp_context=_context())
         try:
-            pending = {pool.submit(_dry_run, *call) for call in args}
+            pending = {pool.submit(_participant, *call) for call in args}
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
                     finished(future.result())
         finally:  # on Ctrl-C or a worker's failure the participants not started yet never start
             pool.shutdown(wait=True, cancel_futures=True)
-    return [runs[pid] for pid in participants]
+    return [run for pid in participants for run in runs[pid]]

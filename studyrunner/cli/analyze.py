@@ -13,6 +13,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="folder for tables/, figures/ and report.md (created if needed)")
     parser.add_argument("--include-simulated", action="store_true",
                         help="also analyse simulated (dry-run) sessions; refused by default")
+    parser.add_argument("--include-partial", action="store_true",
+                        help="also analyse sessions that stopped early, their complete trials only "
+                             "(excluded by default; report.md lists what was left out either way)")
+    parser.add_argument("--inference", choices=("satterthwaite", "wald"), default="satterthwaite",
+                        help="study 2 mixed-model tests: t with Satterthwaite degrees of freedom as R lmerTest "
+                             "(default), or Wald z")
     parser.add_argument("--jobs", type=int, default=None, metavar="N",
                         help="worker processes for reading, metrics and figures (default: one per core; 1: none)")
     parser.add_argument("--force", action="store_true",
@@ -33,7 +39,8 @@ def run(args: argparse.Namespace) -> int:
     check_output_dir(args.out, force=args.force, data_dir=args.data_dir, replaces=RESULT_ENTRIES,
                      owner_marker=RESULTS_MARKER)
     with StepProgress("analyze") as progress:
-        result = analyze(args.data_dir, args.out, include_simulated=args.include_simulated, progress=progress,
+        result = analyze(args.data_dir, args.out, include_simulated=args.include_simulated,
+                         include_partial=args.include_partial, inference=args.inference, progress=progress,
                          jobs=args.jobs)
     excluded = len(result.exclusions)
     print(f"analysed {len(result.sessions)} session(s), {len(result.metrics)} trial rows; "

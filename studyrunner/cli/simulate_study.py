@@ -1,6 +1,7 @@
-"""``studyrunner simulate-study PROTOCOL --participants N --out DIR``: size a study on simulated participants.
+"""``studyrunner simulate-study PROTOCOL... --participants N --out DIR``: size a study on simulated participants.
 
-Dry-runs the protocol for N simulated participants in parallel worker processes (each session
+Dry-runs the protocol (or several, each participant running them in the order given: study 1's
+small-pouch and large-pouch sessions) for N simulated participants in parallel worker processes (each session
 written under DIR/data as ``run --dry-run`` writes it), analyses them into DIR/results
 (``analyze --include-simulated``), then re-estimates every published number on bootstrap
 resamples of the participants (``analysis.power``): its simulated estimate, a 95 % interval
@@ -15,7 +16,8 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("protocol", metavar="PROTOCOL", type=Path, help="protocol YAML to dry-run")
+    parser.add_argument("protocols", metavar="PROTOCOL", type=Path, nargs="+",
+                        help="protocol YAML to dry-run; several: each participant runs them in this order")
     parser.add_argument("--participants", type=int, default=8, metavar="N",
                         help="number of simulated participants (default: 8)")
     parser.add_argument("--jobs", type=int, default=None, metavar="J",
@@ -75,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     _check_out(args.out)
     data_dir, results_dir = args.out / "data", args.out / "results"
     with StepProgress("simulate-study") as progress:
-        runs = simulate_sessions(args.protocol, participants, data_dir, jobs=args.jobs, progress=progress)
+        runs = simulate_sessions(args.protocols, participants, data_dir, jobs=args.jobs, progress=progress)
     stopped = [r for r in runs if r.status != "complete"]
     for r in stopped:
         print(f"{r.participant_id}: {r.status}: {r.reason}")
@@ -84,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
                                "nothing to size a study on")
     with StepProgress("simulate-study analysis") as progress:
         result = analyze(data_dir, results_dir, include_simulated=True, progress=progress, jobs=args.jobs)
-    print(f"{len(runs) - len(stopped)} of {len(runs)} simulated participants complete; data: {data_dir}")
+    print(f"{len(runs) - len(stopped)} of {len(runs)} simulated sessions complete "
+          f"({len(participants)} participants); data: {data_dir}")
     study_ids = set(result.metrics["study"])
     if not study_ids & set(SHIPPED_STUDIES):
         print(f"no published numbers for study {', '.join(sorted(study_ids))} (the paper's are for "

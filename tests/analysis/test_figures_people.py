@@ -86,6 +86,8 @@ def test_files_are_named_by_content(drawn):
 ])
 def test_participant_points_are_each_participants_mean(drawn, name, study, metrics):
     data = _csv(drawn["paths"][name])
+    if "panel" in data.columns:  # Fig. 6b: the raw panel here, the normalised one below
+        data = data.loc[data["panel"] == "raw"]
     points = data.loc[(data["layer"] == "participant") & data["metric"].isin(metrics)]
     assert len(points) > 0
     for metric in metrics:
@@ -111,6 +113,23 @@ def test_change_points_are_each_participants_change_against_their_own_no_control
         expected = 100.0 * (own[(*key, row["condition"], row["participant"])] / own[(*key, "none", row["participant"])] - 1)
         assert row["value"] == pytest.approx(expected, rel=1e-5)
     assert set(points["condition"]) == {"static", "dynamic", "dynamic_nolpv"}
+
+
+def test_fig6_normalised_panel_is_each_participants_change_against_their_own_no_control(drawn):
+    data = _csv(drawn["paths"]["6"])
+    norm = data.loc[data["panel"] == "normalised"]
+    own = _own_means(drawn["metrics"], STUDY2, "accel_mean_abs_deg_s2")
+    points = norm.loc[norm["layer"] == "participant"]
+    assert len(points) == 3 * 3  # 3 participants x (static, dynamic, dynamic_nolpv) at 8 deg/s
+    for _, row in points.iterrows():
+        key = ("small_pouch", "triangle_8dps")
+        expected = 100.0 * (own[(*key, row["condition"], row["participant"])] / own[(*key, "none", row["participant"])] - 1)
+        assert row["value"] == pytest.approx(expected, rel=1e-5)
+    bars = norm.loc[norm["layer"] == "bar"].set_index("condition")
+    for condition, group in points.groupby("condition"):
+        assert bars.loc[condition, "mean"] == pytest.approx(group["value"].mean(), rel=1e-4)  # CSV: 6 digits
+        assert bars.loc[condition, "sd"] == pytest.approx(group["value"].std(ddof=1), rel=1e-4)
+    assert "none" not in set(bars.index)
 
 
 def test_trial_number_figure_has_every_participants_value_and_the_mean(drawn):

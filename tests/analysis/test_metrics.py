@@ -208,3 +208,45 @@ def test_missing_mvc_leaves_emg_empty_and_is_reported(tmp_path):
 
 def test_metric_columns_are_the_shared_ones():
     assert list(TABLE_COLUMNS[len(ID_COLUMNS): len(ID_COLUMNS) + len(METRIC_COLUMNS)]) == list(METRIC_COLUMNS)
+
+
+# --- self-selected reaching speed (Section V-A) ------------------------------------------
+
+def _reaching_trace(speeds_dps, targets_deg, tolerance_deg=2.5, dwell_s=0.5, rate_hz=100.0):
+    """A wrist moving at constant speed to each target, dwelling, then the next target appears."""
+    t, theta, target = [], [], []
+    now, position = 0.0, 0.0
+    dt = 1.0 / rate_hz
+    for speed, goal in zip(speeds_dps, targets_deg, strict=True):
+        entered = None
+        while True:
+            t.append(now)
+            theta.append(position)
+            target.append(goal)
+            if abs(position - goal) <= tolerance_deg and entered is None:
+                entered = now
+            if entered is not None and now - entered >= dwell_s:
+                break
+            step = min(speed * dt, abs(goal - position))
+            position += step if goal > position else -step
+            now += dt
+        now += dt
+    return np.array(t), np.array(theta), np.array(target)
+
+
+def test_reach_speed_is_the_mean_speed_to_each_targets_band():
+    from analysis.metrics import reach_speed_deg_s
+
+    speeds = (20.0, 40.0, 10.0, 30.0)
+    t, theta, target = _reaching_trace(speeds, (20.0, -10.0, 0.0, 10.0))
+    assert reach_speed_deg_s(t, theta, target, 2.5) == pytest.approx(np.mean(speeds), rel=0.02)
+
+
+def test_reach_speed_leaves_out_targets_already_reached_and_timeouts():
+    from analysis.metrics import reach_speed_deg_s
+
+    t, theta, target = _reaching_trace((20.0, 20.0), (20.0, 21.0))  # second target: already inside
+    assert reach_speed_deg_s(t, theta, target, 2.5) == pytest.approx(20.0, rel=0.02)
+    never = np.full_like(t, 30.0)
+    assert np.isnan(reach_speed_deg_s(t, theta * 0.0, never, 2.5))  # wrist never moves: no reach timed
+    assert np.isnan(reach_speed_deg_s(t[:1], theta[:1], target[:1], 2.5))

@@ -21,10 +21,12 @@ from analysis.columns import (
     FIXED_EFFECT_COLUMNS,
     METRICS_STUDY2,
     STUDY2_CONTRAST_COLUMNS,
+    STUDY2_CONTRASTS,
     STUDY2_MODEL_COLUMNS,
+    contrast_label,
 )
 from analysis.errors import AnalysisError
-from analysis.lmm_fit import P_FLOOR, _Profile, fit_lmm, wald_test
+from analysis.lmm_fit import P_FLOOR, _Profile, fit_lmm, reference_test
 from analysis.mixed import fit_selected_lmm, study2_tables
 
 R_DIR = Path(__file__).resolve().parent / "r"
@@ -224,7 +226,8 @@ def test_selection_lrt_matches_anova(name):
 # Contrasts at the mean trial number: R refits with trial_c = trial - mean(trial)
 # (lmm_reference.R, "contrasts" section); ref=none gives "<level> - none" and the
 # intercept is the predicted mean of none; relevel(condition, "static") gives
-# "dynamic - static". z = estimate / se, p = 2 * pnorm(-|z|).
+# "dynamic - static". z = estimate / se, p = 2 * pnorm(-|z|): the inference="wald"
+# option (the Satterthwaite default is checked against lmerTest in test_satterthwaite.py).
 R_CONTRASTS = {
     # lmer(y ~ condition + trial_c + (1 | participant), REML = TRUE), trial_c = trial - 2
     "lmm_additive.csv": {
@@ -253,8 +256,9 @@ R_CONTRASTS = {
 
 @pytest.mark.parametrize("name", list(R_CONTRASTS))
 def test_contrasts_match_lme4_centred_refit(name):
-    selection = fit_selected_lmm(_load(name), "y")
-    contrasts = selection.contrasts().set_index("contrast")
+    selection = fit_selected_lmm(_load(name), "y", inference="wald")
+    pairs = [tuple(k.split(" - ")) for k in R_CONTRASTS[name] if k != "none_mean"]
+    contrasts = selection.contrasts(pairs).set_index("contrast")
     expected = R_CONTRASTS[name]
     assert sorted(contrasts.index) == sorted(k for k in expected if k != "none_mean")
     assert selection.none_mean_pred == pytest.approx(expected["none_mean"], rel=RTOL)
@@ -267,6 +271,10 @@ def test_contrasts_match_lme4_centred_refit(name):
         assert row["se"] == pytest.approx(se, rel=RTOL)
         assert row["statistic"] == pytest.approx(z, rel=RTOL)
         assert row["p_unc"] == pytest.approx(p, rel=1e-4)
+        assert np.isinf(row["df"]) and row["inference"] == "wald"
+        half = 1.959963984540054 * se  # R: qnorm(0.975) * se
+        assert row["ci_low"] == pytest.approx(estimate - half, rel=RTOL)
+        assert row["ci_high"] == pytest.approx(estimate + half, rel=RTOL)
         assert row["percent_change_vs_none"] == pytest.approx(
             100 * estimate / expected["none_mean"], rel=RTOL
         )
@@ -279,7 +287,7 @@ def test_contrasts_match_lme4_centred_refit(name):
 
 
 def test_trial_slope_matches_lme4():
-    selection = fit_selected_lmm(_load("lmm_additive.csv"), "y")
+    selection = fit_selected_lmm(_load("lmm_additive.csv"), "y", inference="wald")
     slope = selection.trial_slope
     # R: lmer(y ~ condition + trial_c + (1 | participant)): trial_c estimate, se, 2 * pnorm(-|z|)
     assert slope["estimate"] == pytest.approx(-0.6633890625, rel=RTOL)
@@ -313,7 +321,7 @@ def test_too_few_participants_reported():
     assert selection.n_participants == 2
     assert any("too few participants (2 < 3)" in r for r in selection.reasons)
     contrasts = selection.contrasts()
-    assert len(contrasts) == 4 and contrasts["estimate"].isna().all()
+    assert len(contrasts) == len(STUDY2_CONTRASTS) and contrasts["estimate"].isna().all()
     assert contrasts["note"].str.contains("too few participants").all()
     assert selection.trial_slope is None and selection.fixed_effects().empty
 
@@ -453,17 +461,18 @@ def test_study2_table_shape_and_order(study2):
     slow = contrasts[
         (contrasts["metric"] == "torque_mean_abs_nm") & (contrasts["trajectory"] == "triangle_8dps")
     ]
-    assert list(slow["contrast"]) == [
-        "static - none",
-        "dynamic - none",
-        "dynamic - static",
-        "dynamic_nolpv - none",
-    ]
+    # every contrast of STUDY2_CONTRASTS in its order; those with dynamic_nolpv only where it ran
+    assert list(slow["contrast"]) == [contrast_label(a, b) for a, b in STUDY2_CONTRASTS]
+    assert {"static - none", "dynamic - none", "dynamic - static", "dynamic_nolpv - none"} <= set(
+        slow["contrast"]
+    )
     fast = contrasts[
         (contrasts["metric"] == "torque_mean_abs_nm")
         & (contrasts["trajectory"] == "triangle_40dps")
     ]
-    assert list(fast["contrast"]) == ["static - none", "dynamic - none", "dynamic - static"]
+    assert list(fast["contrast"]) == [
+        contrast_label(a, b) for a, b in STUDY2_CONTRASTS if "dynamic_nolpv" not in (a, b)
+    ]
 
 
 def test_study2_values_match_lme4(study2):
@@ -538,6 +547,37 @@ def test_study2_degenerate_cases_reported(study2):
         0
     ]
     assert not bool(emg["singular"]) and emg["warnings"] == ""
+
+
+def test_study2_satterthwaite_default_and_wald_option(study2):
+    models, contrasts = study2
+    assert (models["inference"] == "satterthwaite").all()
+    assert (contrasts["inference"] == "satterthwaite").all()
+    fitted = contrasts[contrasts["estimate"].notna()]
+    assert (np.isfinite(fitted["df"]) & (fitted["df"] > 0)).all()
+    assert (fitted["ci_low"] < fitted["estimate"]).all() and (fitted["estimate"] < fitted["ci_high"]).all()
+    # R (lmerTest): contest1D(lmer(y ~ condition + trial + (1 | participant), lmm_additive.csv),
+    #   L = x(dynamic, 2) - x(none, 2)) -> df = 84.0000000029893, CI (-4.54535842, -3.49289158)
+    slow = contrasts[(contrasts["metric"] == "torque_mean_abs_nm") & (contrasts["trajectory"] == "triangle_8dps")]
+    row = slow.set_index("contrast").loc["dynamic - none"]
+    assert row["df"] == pytest.approx(84.0000000029893, rel=1e-6)
+    assert row["ci_low"] == pytest.approx(-4.54535842014637, rel=1e-6)
+    assert row["ci_high"] == pytest.approx(-3.49289157985366, rel=1e-6)
+    row_model = models[(models["metric"] == "torque_mean_abs_nm") & (models["trajectory"] == "triangle_8dps")].iloc[0]
+    assert row_model["trial_slope_ci_low"] < row_model["trial_slope"] < row_model["trial_slope_ci_high"]
+    assert np.isfinite(row_model["trial_slope_df"])
+    wald_models, wald_contrasts = study2_tables(_metrics_table(), inference="wald")
+    assert (wald_contrasts["inference"] == "wald").all() and (wald_models["inference"] == "wald").all()
+    np.testing.assert_allclose(wald_contrasts["estimate"], contrasts["estimate"], rtol=1e-12)
+    np.testing.assert_allclose(wald_contrasts["se"], contrasts["se"], rtol=1e-12)
+    both = contrasts["p_unc"].notna().to_numpy()
+    assert (wald_contrasts["p_unc"].to_numpy()[both] < contrasts["p_unc"].to_numpy()[both]).all()
+    assert np.isinf(wald_contrasts.loc[both, "df"]).all()
+
+
+def test_study2_unknown_inference_raises():
+    with pytest.raises(AnalysisError, match="inference must be one of satterthwaite, wald, got 'z'"):
+        study2_tables(_metrics_table(), inference="z")
 
 
 def test_study2_missing_metric_column_raises():
@@ -625,9 +665,10 @@ def test_constant_metric_reported():
 
 
 def test_p_value_never_underflows_to_zero():
-    se, z, p = wald_test(100.0, 1.0)          # z = 100: 2 (1 - Phi(100)) is far below 1e-308
-    assert se == 1.0
-    assert z == pytest.approx(100.0)
-    assert p == P_FLOOR
+    out = reference_test(100.0, 1.0, np.inf)   # z = 100: 2 (1 - Phi(100)) is far below 1e-308
+    assert out["statistic"] == pytest.approx(100.0)
+    assert out["p_unc"] == P_FLOOR
     assert P_FLOOR > 0
-    assert wald_test(2.0, 1.0)[2] == pytest.approx(0.0455, abs=1e-4)   # ordinary values untouched
+    # ordinary values untouched; R: 2 * pnorm(-2), 2 * pt(-2, 5)
+    assert reference_test(2.0, 1.0, np.inf)["p_unc"] == pytest.approx(0.04550026390, rel=1e-8)
+    assert reference_test(2.0, 1.0, 5.0)["p_unc"] == pytest.approx(0.1019394788, rel=1e-8)

@@ -220,3 +220,48 @@ def test_analyze_keeps_a_folder_it_did_not_make_unless_forced_then_owns_it(data_
     assert main(["analyze", str(data_dir), "--out", str(out), "--force"]) == 0
     assert (out / "report.md").read_text(encoding="utf-8") != "someone else's report\n"
     assert main(["analyze", str(data_dir), "--out", str(out)]) == 0  # now marked as analyze's own: re-run clears it
+
+
+def test_include_partial_analyses_the_complete_trials_of_a_session_that_stopped_early(data_dir, result,
+                                                                                     tmp_path):
+    partial = analyze(data_dir, tmp_path / "partial", include_partial=True, jobs=1)
+    by_default = result.metrics
+    assert "04" not in set(by_default["participant"].astype(str).str[-2:])
+    added = partial.metrics.loc[partial.metrics["participant"].astype(str).str.endswith("04")]
+    assert len(added) == 8 + 6 + 6  # its complete trials: 8 deg/s, 80 deg/s and reaching
+    assert [s.partial for s in partial.sessions].count(True) == 1
+    report = partial.report.read_text()
+    assert "partial: session status 'aborted'" in report  # listed either way
+    assert "session status is 'aborted'" not in report
+
+
+def test_normalised_tables_are_written_beside_the_raw_summary(result):
+    tables = result.out_dir / "tables"
+    people = pd.read_csv(tables / "study2_normalised_participants.csv", dtype={"participant": str})
+    summary = pd.read_csv(tables / "study2_normalised_summary.csv")
+    assert set(people["condition"]) == {"static", "dynamic", "dynamic_nolpv"}
+    torque = people.loc[people["metric"] == "torque_mean_abs_nm"]
+    assert (torque["ratio_to_none"] < 1.0).all()  # the fixture's assisted torque is lower
+    assert set(summary["metric"]) >= {"torque_mean_abs_nm", "accel_mean_abs_deg_s2"}
+    speed = pd.read_csv(tables / "condition_summary.csv").query("metric == 'reach_speed_deg_s'")
+    assert set(speed["condition"]) == {"none", "static", "dynamic"} and (speed["mean"] > 0).all()
+
+
+def test_contrasts_state_their_inference_and_benjamini_hochberg_family(result):
+    contrasts = pd.read_csv(result.out_dir / "tables" / "study2_contrasts.csv")
+    tested = contrasts.loc[contrasts["p_unc"].notna()]
+    assert set(tested["inference"]) == {"satterthwaite"}
+    assert (tested["df"] > 0).all() and (tested["ci_low"] < tested["ci_high"]).all()
+    for (metric, trajectory), family in tested.groupby(["metric", "trajectory"]):
+        assert set(family["bh_family"]) == {f"{metric} at {trajectory}: {len(family)} contrasts"}
+    at_8 = tested.loc[(tested["trajectory"] == "triangle_8dps") & (tested["metric"] == "torque_mean_abs_nm")]
+    assert {"dynamic - static", "dynamic - dynamic_nolpv"} <= set(at_8["contrast"])
+    tests1 = pd.read_csv(result.out_dir / "tables" / "study1_paired_tests.csv")
+    assert tests1["bh_family"].str.match(r"^(nrmse|lag_norm) at sine_[0-9.]+Hz: [0-9]+ pairs?$").all()
+
+
+def test_an_unknown_inference_method_is_refused_before_anything_is_read(tmp_path):
+    from analysis.errors import AnalysisError
+
+    with pytest.raises(AnalysisError, match="inference must be one of"):
+        analyze(tmp_path / "no such folder", tmp_path / "out", inference="kenward-roger")

@@ -155,12 +155,26 @@ def test_replication_rows_give_three_significant_digits_and_blank_nan(tmp_path, 
     replication = pd.DataFrame([{
         "study_id": "study2", "metric": "torque_mean_abs_nm", "trajectory": "reaching", "condition": "dynamic",
         "reference": "none", "quantity": "percent_change", "published": -70.0, "published_p": 5.04e-41,
-        "this_study": -68.1234, "this_p": math.nan, "n_participants": 8, "agrees": True, "source": "Section V-B",
+        "this_study": -68.1234, "this_p": math.nan, "n_participants": 8, "agrees": True, "reproduced": "yes",
+        "source": "Section V-B",
     }])
     rows = _section(_report(tmp_path, sessions, replication=replication), "Replication of the published results")
     assert rows[-1] == ("| study2 | torque_mean_abs_nm | reaching | dynamic | none | percent_change | -70 | 5.04e-41 "
-                        "| -68.1 |  | 8 | True | Section V-B |")
-    assert len(rows) == 4  # the explanation, the header, the rule, one row
+                        "| -68.1 |  | 8 | True | yes | Section V-B |")
+    assert rows[1] == "- **study2: 1 of 1 published findings reproduced**."
+    assert len(rows) == 5  # the explanation, the verdict, the header, the rule, one row
+
+
+def test_the_verdict_names_the_findings_not_reproduced(tmp_path, sessions):
+    base = {"study_id": "study2", "metric": "torque_mean_abs_nm", "condition": "static", "reference": "none",
+            "quantity": "percent_change", "published": -8.0, "published_p": 2.5e-4, "this_study": 8.0,
+            "this_p": 0.01, "n_participants": 8, "agrees": "no", "source": "Section V-B"}
+    replication = pd.DataFrame([{**base, "trajectory": "triangle_80dps", "reproduced": "no"},
+                                {**base, "trajectory": "triangle_8dps", "reproduced": "yes"},
+                                {**base, "trajectory": "reaching", "reproduced": ""}])
+    rows = _section(_report(tmp_path, sessions, replication=replication), "Replication of the published results")
+    assert rows[1] == ("- **study2: 1 of 2 published findings reproduced** (1 without an estimate here); "
+                       "not reproduced: torque_mean_abs_nm triangle_80dps static vs none.")
 
 
 def test_the_same_inputs_give_the_same_bytes(tmp_path, sessions):

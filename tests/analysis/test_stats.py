@@ -1,7 +1,9 @@
 """Tests of analysis.stats (Section IV-A), verified against scipy, statsmodels and R.
 
 R values come from tests/analysis/r/stats_reference.R (base R 4, stats
-package); the R call is written above each assertion that uses one.
+package) and, for Cohen's d_z, tests/analysis/r/dz_reference.R (base R
+4.2.2: the interval inverts R's own noncentral t, ``pt(q, df, ncp)``); the
+R call is written above each assertion that uses one.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from analysis.errors import AnalysisError
 from analysis.stats import (
     DegenerateInputWarning,
     bh_correct,
+    cohens_dz_ci,
     paired_test,
     shapiro_wilk,
     study1_paired_tests,
@@ -171,6 +174,86 @@ def test_paired_rejects_mismatched_lengths_and_bad_alpha():
         paired_test(X_A, Y_A, alpha=1.5)
 
 
+# --------------------------------------------------------------------------- Cohen's d_z
+# R (dz_reference.R): d = x - y; dz = mean(d) / sd(d); t = dz * sqrt(n);
+#   low  = uniroot(function(ncp) pt(t, n - 1, ncp) - 0.975, ...)$root / sqrt(n)
+#   high = uniroot(function(ncp) pt(t, n - 1, ncp) - 0.025, ...)$root / sqrt(n)
+R_DZ = {
+    "small": (
+        np.array([1.0, 2.0, 3.0, 4.0, 5.0]) - np.array([1.2, 2.1, 3.5, 4.2, 5.9]),
+        (-1.16169389698, -2.29649388166, 0.0444480564238),
+    ),
+    "medium": (
+        np.array([0.31, -0.12, 0.55, 0.08, 0.47, 0.22, -0.05, 0.39, 0.61, 0.15]),
+        (1.04943381034, 0.2492888933, 1.81399114659),
+    ),
+    "large": (np.array([2.1, 1.8, 2.6, 2.2, 1.9, 2.4]), (7.19562094501, 2.84486447922, 11.591099932)),
+    "negative": (
+        np.array([-0.8, -1.1, 0.2, -0.5, -1.4, -0.3, -0.9, 0.1, -0.7, -1.2, -0.6, -0.4]),
+        (-1.29115703226, -2.05301118626, -0.498809669283),
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(R_DZ))
+def test_cohens_dz_matches_r_noncentral_t_inversion(name):
+    d, (dz, low, high) = R_DZ[name]
+    row = paired_test(d, np.zeros_like(d)).iloc[0]
+    assert row["cohens_dz"] == pytest.approx(dz, rel=1e-10)
+    assert row["dz_ci_low"] == pytest.approx(low, rel=1e-9)
+    assert row["dz_ci_high"] == pytest.approx(high, rel=1e-9)
+
+
+def test_cohens_dz_is_t_over_sqrt_n_and_inverts_the_noncentral_t():
+    row = paired_test(X_A, Y_A).iloc[0]
+    n = int(row["n"])
+    assert row["test"] == "paired_t"
+    assert row["cohens_dz"] == pytest.approx(row["statistic"] / np.sqrt(n), rel=1e-12)
+    # the ends are the noncentralities at which the observed t is the 97.5 % / 2.5 % quantile
+    t = row["statistic"]
+    assert sps.nct.cdf(t, n - 1, row["dz_ci_low"] * np.sqrt(n)) == pytest.approx(0.975, abs=1e-10)
+    assert sps.nct.cdf(t, n - 1, row["dz_ci_high"] * np.sqrt(n)) == pytest.approx(0.025, abs=1e-10)
+    # d_z = 0 gives an interval symmetric about 0; a 90 % interval lies inside the 95 % one
+    low, high = cohens_dz_ci(0.0, 9)
+    assert low[0] == pytest.approx(-high[0], rel=1e-10)
+    low90, high90 = cohens_dz_ci(0.7, 9, level=0.90)
+    low95, high95 = cohens_dz_ci(0.7, 9)
+    assert low95[0] < low90[0] < 0.7 < high90[0] < high95[0]
+
+
+def test_cohens_dz_interval_covers_at_its_level():
+    """Simulated coverage with a fixed seed: 4000 samples of n = 8 normal differences, delta = 0.6.
+
+    Coverage must be 0.95 within 3 binomial SEs (0.010), and each tail miss 0.025 within 3 SEs.
+    """
+    rng = np.random.default_rng(20240611)
+    n, delta, reps = 8, 0.6, 4000
+    d = rng.normal(delta, 1.0, size=(reps, n))
+    dz = d.mean(axis=1) / d.std(axis=1, ddof=1)
+    low, high = cohens_dz_ci(dz, n)
+    miss_low, miss_high = np.mean(low > delta), np.mean(high < delta)
+    se_cover = np.sqrt(0.95 * 0.05 / reps)
+    se_tail = np.sqrt(0.025 * 0.975 / reps)
+    assert abs(1.0 - miss_low - miss_high - 0.95) < 3 * se_cover
+    assert abs(miss_low - 0.025) < 3 * se_tail and abs(miss_high - 0.025) < 3 * se_tail
+
+
+def test_cohens_dz_degenerate_is_nan():
+    with pytest.warns(DegenerateInputWarning):
+        row = paired_test([1.0, 2.0], [0.5, 0.5]).iloc[0]
+    assert np.isnan(row["cohens_dz"]) and np.isnan(row["dz_ci_low"])
+    # equal non-zero differences: Wilcoxon runs, d_z (no spread) is NaN
+    x = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    row = paired_test(x, x - 0.5).iloc[0]
+    assert row["test"] == "wilcoxon" and np.isnan(row["cohens_dz"])
+    # reported whichever test ran
+    row = paired_test(X_B, Y_B).iloc[0]
+    assert row["test"] == "wilcoxon" and np.isfinite(row["cohens_dz"])
+    assert np.isnan(cohens_dz_ci(np.nan, 10)[0][0]) and np.isnan(cohens_dz_ci(0.5, 1)[1][0])
+    with pytest.raises(AnalysisError, match="level"):
+        cohens_dz_ci(0.5, 10, level=95)
+
+
 # --------------------------------------------------------------------------- bh_correct
 def test_bh_hand_computed():
     p = [0.01, 0.04, 0.03, 0.005, 0.2, np.nan, 0.04]
@@ -278,7 +361,7 @@ def _expected_row(table: pd.DataFrame, trajectory: str, metric: str, s: str, d: 
     y = np.array([means[d][pid] for pid in common])
     normal = sps.shapiro(x - y).pvalue >= 0.05
     ref = sps.ttest_rel(x, y) if normal else sps.wilcoxon(x, y)
-    return {"n": len(common), "p": ref.pvalue, "stat": ref.statistic, "normal": normal, "x": x}
+    return {"n": len(common), "p": ref.pvalue, "stat": ref.statistic, "normal": normal, "x": x, "y": y}
 
 
 def test_study1_table_against_scipy_and_statsmodels():
@@ -307,6 +390,9 @@ def test_study1_table_against_scipy_and_statsmodels():
                 assert row["p_unc"] == pytest.approx(ref["p"], rel=1e-10)
                 assert row["statistic"] == pytest.approx(ref["stat"], rel=1e-10)
                 assert row["mean_static"] == pytest.approx(ref["x"].mean(), rel=1e-12)
+                diff = ref["x"] - ref["y"]
+                assert row["cohens_dz"] == pytest.approx(diff.mean() / diff.std(ddof=1), rel=1e-10)
+                assert row["dz_ci_low"] < row["cohens_dz"] < row["dz_ci_high"]
             reference_bh = multipletests(family["p_unc"].to_numpy(), method="fdr_bh")[1]
             np.testing.assert_allclose(family["p_bh"].to_numpy(), reference_bh, rtol=1e-12)
             assert (family["significant"] == (family["p_bh"] < 0.05)).all()

@@ -106,3 +106,43 @@ def test_the_command_refuses_a_results_folder_it_did_not_write(tmp_path, capsys)
     assert len(error_lines(capsys.readouterr().err)) == 1
     assert (tmp_path / "out" / "results" / "figures" / "mine.png").read_bytes() == b"not analyze's"
     assert not (tmp_path / "out" / "data").exists()
+
+
+def _renamed_study(path: Path, study_id: str) -> Path:
+    import yaml
+
+    data = yaml.safe_load(path.read_text())
+    data["study_id"] = study_id
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def test_several_protocols_run_one_after_another_for_each_participant(tmp_path):
+    first = _renamed_study(demo_protocol(tmp_path, {}, short=True, name="short"), "short")
+    second = _renamed_study(demo_protocol(tmp_path, {}, short=True, name="second"), "second")
+    lines: list[str] = []
+    runs = simulate_sessions([first, second], simulated_participants(2), tmp_path / "data", jobs=2,
+                             progress=lines.append)
+    assert [(r.participant_id, Path(r.path).parts[-3]) for r in runs] == [
+        ("SIM01", "short"), ("SIM01", "second"), ("SIM02", "short"), ("SIM02", "second")]
+    assert [r.status for r in runs] == ["complete"] * 4
+    assert len(lines) == 2 and all(line.split()[3] == "complete" for line in lines)
+
+
+def test_an_interrupted_session_stops_the_participant_and_the_study(tmp_path, monkeypatch):
+    import studyrunner.simstudy as simstudy
+
+    calls = []
+
+    def second_interrupted(protocol, pid, data_dir):
+        calls.append((Path(protocol).stem, pid))
+        return simstudy.ParticipantRun(pid, "aborted", "operator abort (Ctrl-C)", None, 0.1,
+                                       interrupted=Path(protocol).stem == "second")
+
+    monkeypatch.setattr(simstudy, "_dry_run", second_interrupted)
+    first = demo_protocol(tmp_path, {}, short=True, name="short")
+    second = demo_protocol(tmp_path, {}, short=True, name="second")
+    third = demo_protocol(tmp_path, {}, short=True, name="third")
+    with pytest.raises(KeyboardInterrupt):
+        simulate_sessions([first, second, third], simulated_participants(3), tmp_path / "data", jobs=1)
+    assert calls == [("short", "SIM01"), ("second", "SIM01")]

@@ -12,6 +12,12 @@ four decimals so that R and Python read exactly the same numbers.
   each participant, so the participant means agree exactly once the fixed
   effects are removed: the random-intercept variance estimate is 0 (a
   singular fit, lme4's ``isSingular`` is TRUE).
+- ``lmm_unbalanced.csv``: 7 participants, four conditions, unequal numbers
+  of trials per participant and condition (1-5, trial numbers with gaps
+  where a trial was lost), dynamic_nolpv run by four participants only
+  (P01, P02, P05, P06: three empty participant x condition cells); a
+  condition-specific trial slope. Written from its own seed, so adding it
+  left the other three files unchanged.
 """
 
 from __future__ import annotations
@@ -44,6 +50,26 @@ def _frame(
         for (condition, trial), e in zip(cells, noise, strict=True):
             y = intercept + effects[condition] + slopes[condition] * trial + e
             rows.append((f"P{p:02d}", condition, trial, round(y, 4)))
+    return pd.DataFrame(rows, columns=["participant", "condition", "trial", "y"])
+
+
+def _unbalanced(rng: np.random.Generator) -> pd.DataFrame:
+    effects = {"none": 0.0, "static": -1.5, "dynamic": -2.5, "dynamic_nolpv": -0.5}
+    slopes = {"none": -0.3, "static": -0.1, "dynamic": -0.5, "dynamic_nolpv": -0.3}
+    with_nolpv = {"P01", "P02", "P05", "P06"}
+    rows = []
+    for p in range(1, 8):
+        participant = f"P{p:02d}"
+        intercept = 10.0 + 1.2 * rng.standard_normal()
+        for condition in effects:
+            if condition == "dynamic_nolpv" and participant not in with_nolpv:
+                continue
+            n_trials = int(rng.integers(1, 6))
+            kept = np.sort(rng.choice(np.arange(1, 7), size=n_trials, replace=False))
+            for trial in kept:
+                e = 0.9 * rng.standard_normal()
+                y = intercept + effects[condition] + slopes[condition] * trial + e
+                rows.append((participant, condition, int(trial), round(y, 4)))
     return pd.DataFrame(rows, columns=["participant", "condition", "trial", "y"])
 
 
@@ -80,6 +106,7 @@ def main() -> None:
     additive.to_csv(HERE / "lmm_additive.csv", index=False)
     interaction.to_csv(HERE / "lmm_interaction.csv", index=False)
     singular.to_csv(HERE / "lmm_singular.csv", index=False)
+    _unbalanced(np.random.default_rng(20250302)).to_csv(HERE / "lmm_unbalanced.csv", index=False)
 
 
 if __name__ == "__main__":
