@@ -31,7 +31,11 @@ full cycle of the signed input; :func:`preprocess_loop` turns it into a
 5. Per branch: histogram binning on ``u`` (median output per bin), isotonic
    regression (monotone non-decreasing output), a smoothing spline
    (``scipy.interpolate.make_smoothing_spline``, GCV) through the isotonic
-   values, sampled on a uniform ``u`` grid.
+   values, sampled on a uniform ``u`` grid. The smoothing parameter the GCV chose
+   is kept in :attr:`LoopBranches.smoothing` (recovered from the spline, see
+   :func:`smoothing_parameter`); a caller that processes a similar set of loops
+   again (the joint refinement, :mod:`controller.refine`) may pass those values
+   back (``smoothing`` of :func:`preprocess_loops`) instead of tuning them anew.
 6. End-point constraints: both branches are pinned to common end values at
    the loop's extremes (the mean of the two branches' spline values there),
    by a linear correction; then made strictly increasing (cumulative maximum
@@ -61,6 +65,7 @@ __all__ = [
     "split_branches",
     "preprocess_loop",
     "preprocess_loops",
+    "smoothing_parameter",
 ]
 
 MIN_SAMPLES = 40
@@ -99,6 +104,8 @@ class LoopBranches:
     u_kpa: np.ndarray
     theta_loading_deg: np.ndarray
     theta_unloading_deg: np.ndarray
+    smoothing: tuple[float, float] = (float("nan"), float("nan"))
+    """Smoothing-spline parameters (loading, unloading) used in step 5 (NaN: not recorded)."""
 
     u_min_kpa = _end("u_kpa", 0, "The loop's input minimum.")
     u_max_kpa = _end("u_kpa", -1, "The loop's input maximum.")
@@ -291,10 +298,31 @@ def split_branches(
     return (u[up], y[up]), (u[down], y[down])
 
 
+def smoothing_parameter(spline: object, x: np.ndarray, y: np.ndarray, w: np.ndarray) -> float:
+    """The ``lam`` of a cubic smoothing spline through ``(x, y)`` with weights ``w``
+    (``make_smoothing_spline``: minimises ``sum w (y - f)^2 + lam int f''^2``), recovered from the fit.
+
+    The minimiser is a natural cubic spline whose third derivative jumps at each knot by
+    ``w_i (y_i - f(x_i)) / lam`` (0 beyond the ends); ``lam`` is the least-squares ratio of the
+    weighted residuals to those jumps. NaN when the spline interpolates (no residual).
+    """
+    x = np.asarray(x, dtype=float)
+    d3 = spline.derivative(3)(0.5 * (x[1:] + x[:-1]))  # type: ignore[attr-defined]
+    jump = np.r_[d3[0], np.diff(d3), -d3[-1]]
+    wr = np.asarray(w, dtype=float) * (np.asarray(y, dtype=float) - spline(x))  # type: ignore[operator]
+    den = float(np.dot(wr, jump))
+    lam = float(np.dot(wr, wr)) / den if den != 0.0 else float("nan")
+    return lam if np.isfinite(lam) and lam > 0.0 else float("nan")
+
+
 def _branch_curve(
-    u_b: np.ndarray, y_b: np.ndarray, u_grid: np.ndarray, y_range: float, name: str, branch: str
-) -> np.ndarray:
-    """Binning, isotonic regression and smoothing spline of one branch (steps 5)."""
+    u_b: np.ndarray, y_b: np.ndarray, u_grid: np.ndarray, y_range: float, name: str, branch: str,
+    lam: float | None = None,
+) -> tuple[np.ndarray, float]:
+    """Binning, isotonic regression and smoothing spline of one branch (steps 5).
+
+    ``lam``: the spline's smoothing parameter (default: chosen by GCV). Returns the curve on
+    ``u_grid`` and the parameter used."""
     n_bins = int(np.clip(u_b.size // 8, 5, 60))
     edges = np.linspace(u_grid[0], u_grid[-1], n_bins + 1)
     idx = np.clip(np.searchsorted(edges, u_b, side="right") - 1, 0, n_bins - 1)
@@ -316,8 +344,12 @@ def _branch_curve(
             f"{resid:.3g} deg RMS ({100.0 * resid / y_range:.0f} % of the loop's output range)",
             segment=name,
         )
-    spline = make_smoothing_spline(x, iso, w=w)
-    return np.asarray(spline(u_grid), dtype=float)
+    if lam is None or not np.isfinite(lam):
+        spline = make_smoothing_spline(x, iso, w=w)
+        lam = smoothing_parameter(spline, x, iso, w)
+    else:
+        spline = make_smoothing_spline(x, iso, w=w, lam=lam)
+    return np.asarray(spline(u_grid), dtype=float), lam
 
 
 def _pin_increasing(y: np.ndarray, y_lo: float, y_hi: float) -> np.ndarray:
@@ -355,15 +387,17 @@ def _prepare(u_kpa: object, theta_deg: object, name: str) -> _Record:
     return _Record(name, u, filter_outliers(y), i_max, i_min)
 
 
-def _process(rec: _Record, n_points: int, continuation: tuple[np.ndarray, np.ndarray] | None) -> LoopBranches:
-    """Steps 3-6."""
+def _process(rec: _Record, n_points: int, continuation: tuple[np.ndarray, np.ndarray] | None,
+             smoothing: tuple[float, float] | None = None) -> LoopBranches:
+    """Steps 3-6 (``smoothing``: the branches' spline parameters, default GCV)."""
     name = rec.name
     seq_u, seq_y = align_record_ends(rec.u, rec.y, rec.i_max, rec.i_min, continuation)
     (u_up, y_up), (u_down, y_down) = split_branches(seq_u, seq_y, int(np.argmax(seq_u)), int(np.argmin(seq_u)))
     y_range = float(np.percentile(rec.y, 99.0) - np.percentile(rec.y, 1.0))
     grid = np.linspace(float(rec.u[rec.i_min]), float(rec.u[rec.i_max]), n_points)
-    curve_up = _branch_curve(u_up, y_up, grid, y_range, name, "loading")
-    curve_down = _branch_curve(u_down, y_down, grid, y_range, name, "unloading")
+    lam_up, lam_down = smoothing if smoothing is not None else (None, None)
+    curve_up, lam_up = _branch_curve(u_up, y_up, grid, y_range, name, "loading", lam_up)
+    curve_down, lam_down = _branch_curve(u_down, y_down, grid, y_range, name, "unloading", lam_down)
     y_lo = 0.5 * float(curve_up[0] + curve_down[0])
     y_hi = 0.5 * float(curve_up[-1] + curve_down[-1])
     if not y_hi > y_lo:
@@ -377,6 +411,7 @@ def _process(rec: _Record, n_points: int, continuation: tuple[np.ndarray, np.nda
         u_kpa=grid,
         theta_loading_deg=_pin_increasing(curve_up, y_lo, y_hi),
         theta_unloading_deg=_pin_increasing(curve_down, y_lo, y_hi),
+        smoothing=(float(lam_up), float(lam_down)),
     )
 
 
@@ -405,9 +440,14 @@ def preprocess_loop(
 
 
 def preprocess_loops(
-    loops: Sequence[tuple[object, object]], n_points: int = N_POINTS
+    loops: Sequence[tuple[object, object]], n_points: int = N_POINTS,
+    smoothing: Sequence[tuple[float, float]] | None = None,
 ) -> list[LoopBranches]:
     """Pre-process concentric loops ``[(u_kpa, theta_deg), ...]``, major loop first.
+
+    ``smoothing``: per loop, the (loading, unloading) smoothing-spline parameters to use
+    instead of choosing them by GCV (e.g. the :attr:`LoopBranches.smoothing` of an earlier
+    pass over similar loops; a NaN entry is chosen by GCV). Default: all by GCV.
 
     Loop ``i`` (1-based) is named ``"loop<i>"``. Beyond :func:`preprocess_loop`,
     checks that there are at least two loops and that they are concentric:
@@ -422,6 +462,9 @@ def preprocess_loops(
         raise IdentificationError(f"need at least 2 concentric loops, got {len(loops)}", segment="loops")
     if n_points < 5:
         raise IdentificationError(f"n_points must be at least 5, got {n_points}", segment="loops")
+    if smoothing is not None and len(smoothing) != len(loops):
+        raise IdentificationError(
+            f"smoothing has {len(smoothing)} entries for {len(loops)} loops", segment="loops")
     records: list[_Record] = []
     for i, pair in enumerate(loops):
         name = f"loop{i + 1}"
@@ -433,7 +476,8 @@ def preprocess_loops(
     out: list[LoopBranches] = []
     for i, rec in enumerate(records):
         name = rec.name
-        b = _process(rec, n_points, records[i + 1].head() if i + 1 < len(records) else None)
+        lams = None if smoothing is None else (float(smoothing[i][0]), float(smoothing[i][1]))
+        b = _process(rec, n_points, records[i + 1].head() if i + 1 < len(records) else None, lams)
         lo, hi = b.u_min_kpa, b.u_max_kpa
         if not lo < 0.0 < hi:
             raise IdentificationError(

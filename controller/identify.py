@@ -28,7 +28,12 @@ Fit figures (``FitFigures`` of :mod:`data_schema.model_file`): on the chirp,
 ``nrmse = rms(e) / std(theta)`` and ``vaf_percent = 100 (1 - var(e) /
 var(theta))`` of the stored model's prediction; ``loops_nrmse`` the same for
 the static map on the loops; for S3/D3 ``everett_error_percent`` per loop,
-the RMS reconstruction error in percent of the major loop's output range.
+the RMS reconstruction error in percent of the major loop's output range, and
+``s3_inverse_error_swap_percent`` / ``s3_inverse_error_exact_percent``, the
+inverse-after-forward error of each S3 inverse on the loops
+(:func:`controller.preisach.inverse_after_forward_error_percent`). S3 and D3
+run the inverse that ``s3_inverse`` names (Section III-C: ``swap``, the
+paper's swapped surface, or ``exact``).
 
 Bad data raises :class:`~controller.errors.IdentificationError` whose
 message names the segment; nothing half-fitted is returned.
@@ -50,14 +55,17 @@ import pandas as pd
 
 from data_schema.channels import MODEL_NAMES
 from data_schema.model_file import ModelFile
+from data_schema.protocol import DEFAULT_S3_INVERSE, S3_INVERSE_METHODS
 
 from .errors import IdentificationError, ModelError
 from .hammerstein import HammersteinModel, models_to_file
 from .inverse import fit_inverse
-from .lti import DiscreteTF, fit_output_error
-from .stability import StabilityReport, stability_margin
+from .lti import DiscreteTF
+from .preisach import PreisachMap, inverse_after_forward_error_percent
+from .refine import MAX_ITERATIONS, PlantFit, refine_hammerstein
+from .stability import StabilityReport, law_stability
 from .static_maps import StaticMap
-from .static_models import fit_static_maps
+from .static_models import fit_static_map, fit_static_maps, loop_smoothing
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -71,6 +79,9 @@ FIT_TABLE_COLUMNS: tuple[str, ...] = (
     "vaf_percent",
     "loops_nrmse",
     "everett_error_percent",
+    "s3_inverse",
+    "s3_inverse_error_swap_percent",
+    "s3_inverse_error_exact_percent",
     "p_dc_gain",
     "p_poles",
     "f_dc_gain",
@@ -159,7 +170,9 @@ class IdentificationResult:
         """One row per model, columns :data:`FIT_TABLE_COLUMNS`.
 
         ``everett_error_percent`` is the worst loop (S3/D3, NaN otherwise);
-        ``p_poles`` a tuple of the complex poles of P(z) (empty for S models,
+        ``s3_inverse`` the inverse S3/D3 run (``swap`` | ``exact``, empty otherwise) and
+        ``s3_inverse_error_<method>_percent`` what each method costs on the loops (S3/D3,
+        NaN otherwise); ``p_poles`` a tuple of the complex poles of P(z) (empty for S models,
         whose P is 1); ``p_dc_gain`` the fitted DC gain before normalisation;
         ``f_dc_gain`` the DC gain of F(z) (NaN for S models).
         """
@@ -175,6 +188,10 @@ class IdentificationResult:
                     "vaf_percent": m.fit["vaf_percent"],
                     "loops_nrmse": m.fit["loops_nrmse"],
                     "everett_error_percent": max(everett.values()) if everett else float("nan"),
+                    "s3_inverse": m.static.inverse_method if isinstance(m.static, PreisachMap) else "",
+                    **{f"s3_inverse_error_{method}_percent": m.fit.get(f"s3_inverse_error_{method}_percent",
+                                                                         float("nan"))
+                       for method in S3_INVERSE_METHODS},
                     "p_dc_gain": m.fit.get("p_dc_gain", float("nan")),
                     "p_poles": tuple(complex(p) for p in m.plant.poles()) if m.plant is not None else (),
                     "f_dc_gain": m.inverse.dc_gain() if m.inverse is not None else float("nan"),
@@ -202,9 +219,13 @@ class IdentificationResult:
 
         return fit_figures(self.trace)
 
-    def stability(self, alpha: float, **kwargs: Any) -> StabilityReport:
-        """Eq. 8 margin for the ``dynamic`` condition, lambda estimated from the D3 chirp NRMSE."""
-        return stability_margin(alpha, fit_nrmse=self.models["D3"].fit["nrmse"], **kwargs)
+    def stability(self, alpha: float, law: str = "dynamic", **kwargs: Any) -> StabilityReport:
+        """Stability of assistance ``alpha`` under ``law`` (Eq. 6-8 for its own C), as the runner checks it.
+
+        :func:`controller.stability.law_stability`: lambda from the fit error of the law's
+        own model (S3 on the loops for ``static``, D3 on the chirp for the dynamic laws).
+        """
+        return law_stability(law, alpha, self.models, **kwargs)
 
 
 def _recording(t_s: Any, u_kpa: Any, theta_deg: Any,
@@ -338,28 +359,16 @@ def _check_finite(u: np.ndarray, y: np.ndarray, spans: list[_Span], i_first: int
     raise IdentificationError(f"non-finite input or angle (NaN/inf) at sample {i}", where)
 
 
-def _fit_plant(
-    v: np.ndarray, y: np.ndarray, dt: float, static_name: str
-) -> tuple[DiscreteTF, np.ndarray, dict[str, Any]]:
-    """P(z) by output error on the chirp (Eq. 13, 15), normalised to unit DC gain.
+def _fit_plant(fit: PlantFit, v: np.ndarray) -> tuple[DiscreteTF, np.ndarray, dict[str, Any]]:
+    """The stored P(z) (unit DC gain, :func:`controller.refine.fit_plant`), its chirp prediction, the fit extras.
 
-    :func:`~controller.lti.fit_output_error` starts the plant at rest under
-    the first mapped input ``v0``. Returns the normalised P, the stored
-    model's chirp prediction ``v0 + P(v - v0)`` and the fit extras.
+    P starts at rest under the first mapped input ``v0`` of the chirp, so the
+    stored model's chirp prediction is ``v0 + P(v - v0)``.
     """
-    oe = fit_output_error(v, y, dt, segment="chirp")
-    gain = float(oe.tf.dc_gain())
-    if not np.isfinite(gain) or gain <= 0.0:
-        raise IdentificationError(
-            f"P(z) fitted after the {static_name} map has DC gain {gain:.3g}: the map and the chirp "
-            "response disagree (sign or scale)",
-            "chirp",
-        )
-    plant = DiscreteTF([b / gain for b in oe.tf.num], oe.tf.den, dt)
     v0 = float(v[0])
-    pred = v0 + plant.simulate(v - v0)
-    extras = {"p_dc_gain": gain, "oe_converged": bool(oe.converged), "oe_iterations": int(oe.n_iter)}
-    return plant, pred, extras
+    pred = v0 + fit.plant.simulate(v - v0)
+    extras = {"p_dc_gain": fit.p_dc_gain, "oe_converged": bool(fit.oe.converged), "oe_iterations": int(fit.oe.n_iter)}
+    return fit.plant, pred, extras
 
 
 @dataclass(frozen=True)
@@ -416,15 +425,28 @@ def _static_fit(static: StaticMap, cut: _Cut, loop_pred: list[np.ndarray], chirp
 
 
 def _fit_pair(k: int, static: StaticMap, cut: _Cut) -> _Pair:
-    """S_k = the static map alone; D_k = its copy with P(z) and F(z) fitted after it (module docstring)."""
+    """S_k = the static map alone; D_k = its copy with P(z) and F(z) fitted after it (module docstring).
+
+    The paper's two-step estimate (``static`` from the loops, then P on the chirp) is refined
+    jointly over the whole recording for S3/D3 (:func:`controller.refine.refine_hammerstein`;
+    S3 and D3 share the refined map). S1 and S2 are not refined: a line or polynomial through
+    both branches of the loops barely moves when P's lag is taken out of them, and each refit
+    costs a pass of the loop processing.
+    """
     first = cut.first
-    static.reset()
-    v_all = np.asarray(static.forward_array(cut.u[first : cut.last]), dtype=float)
-    static.reset()
-    loop_pred = [v_all[s.i0 - first : s.i1 - first] for s in cut.loop_spans]
-    vc = v_all[cut.chirp.i0 - first : cut.chirp.i1 - first]
+    spans = [(s.i0 - first, s.i1 - first) for s in cut.loop_spans]
+    chirp = (cut.chirp.i0 - first, cut.chirp.i1 - first)
+    iterations = MAX_ITERATIONS if k == 3 else 0
+    smoothing = loop_smoothing(cut.loops()) if iterations else None  # the first pass's, not tuned anew
+    refined = refine_hammerstein(
+        cut.u[first : cut.last], cut.y[first : cut.last], spans, chirp, cut.dt, static,
+        lambda loops: fit_static_map(f"S{k}", loops, like=static, smoothing=smoothing),
+        max_iterations=iterations)
+    static, v_all = refined.static, refined.v
+    loop_pred = [v_all[i0:i1] for i0, i1 in spans]
+    vc = v_all[chirp[0] : chirp[1]]
     s_fit = _static_fit(static, cut, loop_pred, vc)
-    plant, pred, extras = _fit_plant(vc, cut.chirp_of(cut.y), cut.dt, static.name)
+    plant, pred, extras = _fit_plant(refined.fit, vc)
     try:
         inv = fit_inverse(plant)
     except ModelError as error:
@@ -443,6 +465,22 @@ def _fit_pair(k: int, static: StaticMap, cut: _Cut) -> _Pair:
     )
 
 
+def _set_s3_inverse(models: Mapping[str, HammersteinModel], s3_inverse: str, loop_u: np.ndarray) -> None:
+    """S3 and D3 run the ``s3_inverse`` inverse; their fit figures get each inverse's cost on the loops."""
+    measured: list[tuple[dict[str, Any], dict[str, float]]] = []  # D3 usually holds S3's map: measured once
+    for model in models.values():
+        if not isinstance(model.static, PreisachMap):
+            continue
+        if model.static.inverse_method != s3_inverse:
+            model.static = model.static.with_inverse_method(s3_inverse)
+        payload = model.static.to_dict()
+        errors = next((e for p, e in measured if p == payload), None)
+        if errors is None:
+            errors = inverse_after_forward_error_percent(model.static, loop_u)
+            measured.append((payload, errors))
+        model.fit.update({f"s3_inverse_error_{method}_percent": value for method, value in errors.items()})
+
+
 def identify(
     t_s: Any,
     u_kpa: Any,
@@ -452,6 +490,7 @@ def identify(
     n_loops: int | None = None,
     dt_s: float | None = None,
     progress: Callable[[str], None] | None = None,
+    s3_inverse: str = DEFAULT_S3_INVERSE,
 ) -> IdentificationResult:
     """Identify S1-S3 and D1-D3 from one calibration recording (Sections III-B, III-C, IV-A).
 
@@ -460,9 +499,14 @@ def identify(
     ``n_loops``: how many loops the calibration ran (default: as many as are
     named, at least 4). ``dt_s``: the loop's period when known (the runner passes it; a
     recording's own median interval is used otherwise). ``progress`` is called with one line
-    before each stage (static maps, then each S/D pair). Raises :class:`IdentificationError`
-    naming the segment.
+    before each stage (static maps, then each S/D pair). ``s3_inverse``: how S3 and D3 invert
+    their Preisach map, ``"swap"`` (the paper's swapped surface, Section III-C) or ``"exact"``
+    (:class:`~controller.preisach.PreisachMap`); the fitted parameters are the same either way.
+    Raises :class:`IdentificationError` naming the segment, :class:`ModelError` for an unknown
+    ``s3_inverse``.
     """
+    if s3_inverse not in S3_INVERSE_METHODS:
+        raise ModelError(f"identify s3_inverse: must be one of {list(S3_INVERSE_METHODS)}, got {s3_inverse!r}")
     say = progress or (lambda _text: None)
     t, u, y, sampling = _recording(t_s, u_kpa, theta_deg, dt_s)
     dt = sampling.dt_s
@@ -491,6 +535,7 @@ def identify(
         chirp_pred_deg=chirp_pred,
     )
     loop_u = np.concatenate([lu for lu, _ in loops])
+    _set_s3_inverse(models, s3_inverse, loop_u)
     return IdentificationResult(
         models={name: models[name] for name in MODEL_NAMES},
         dt_s=dt,

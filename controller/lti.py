@@ -427,22 +427,31 @@ class _OutputError:
     """Residual and Jacobian of the output error on the scaled signals (Eq. 13).
 
     The model starts at rest under ``u0 = us[0]``: ``y_hat = (B/A)(us - u0) + (B(1)/A(1)) u0``.
+    Parameters ``x = (b_0..b_{nb-1}, artanh k_A...)``; :class:`_MinPhaseOutputError` parameterises
+    ``B`` too.
     """
 
     def __init__(self, us: np.ndarray, ys: np.ndarray, nb: int, na: int) -> None:
         self.ys, self.nb, self.na = ys, nb, na
         self.u0 = float(us[0])
         self.v = us - self.u0
+        self.n_num = nb  # numerator parameters (min phase: the gain and nb - 1 reflection coefficients)
+
+    def numerator(self, free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``B`` from its free parameters and ``dB/dfree`` (the identity here)."""
+        return free, np.eye(self.nb)
 
     def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        return unpack_stable_params(x, self.nb, _K_LIMIT)
+        free, a, k, da_dk = unpack_stable_params(x, self.n_num, _K_LIMIT)
+        return self.numerator(free)[0], a, k, da_dk
 
     def residual(self, x: np.ndarray) -> np.ndarray:
         b, a, _, _ = self.unpack(x)
         return self.ys - (signal.lfilter(b, a, self.v) + (np.sum(b) / np.sum(a)) * self.u0)
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
-        b, a, k, da_dk = self.unpack(x)
+        free, a, k, da_dk = unpack_stable_params(x, self.n_num, _K_LIMIT)
+        b, db_dfree = self.numerator(free)
         v, u0, n = self.v, self.u0, self.v.size
         w = signal.lfilter(b, a, v)
         vf = signal.lfilter([1.0], a, v)
@@ -456,22 +465,61 @@ class _OutputError:
         for i in range(1, self.na + 1):
             ja[:, i - 1] = -np.concatenate((np.zeros(i), wf[: n - i])) - u0 * sum_b / sum_a**2
         jtheta = (ja @ da_dk[1:]) * (1.0 - k**2)
-        return -np.hstack((jb, jtheta))
+        return -np.hstack((jb @ db_dfree, jtheta))
+
+
+class _MinPhaseOutputError(_OutputError):
+    """:class:`_OutputError` with every zero of ``B`` inside the radius ``r``: ``b_i = g r^i c_i``,
+    ``x = (g, artanh k_B..., artanh k_A...)``, the monic ``c`` from reflection coefficients
+    ``k_B = tanh(.)`` (Schur-Cohn, as for ``A``; the roots of ``B`` are ``r`` times those of ``c``)."""
+
+    def __init__(self, us: np.ndarray, ys: np.ndarray, nb: int, na: int, radius: float) -> None:
+        super().__init__(us, ys, nb, na)
+        self.powers = radius ** np.arange(nb)
+
+    def numerator(self, free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g, theta = float(free[0]), free[1:]
+        kb = np.clip(np.tanh(theta), -_K_LIMIT, _K_LIMIT)
+        monic, dmonic_dk = poly_from_reflection(kb)
+        jac = np.empty((self.nb, self.nb))
+        jac[:, 0] = monic * self.powers
+        jac[:, 1:] = g * dmonic_dk * (1.0 - kb**2) * self.powers[:, None]
+        return g * monic * self.powers, jac
+
+    @staticmethod
+    def params(b: Sequence[float], radius: float) -> np.ndarray:
+        """Free numerator parameters of ``b``, zeros beyond ``radius`` mirrored and pulled inside
+        (0.999 of it), the DC gain kept."""
+        b = np.asarray(b, dtype=float)
+        if b.size == 1:
+            return b.copy()
+        if b[0] == 0.0:  # zero at infinity: start near the rim instead
+            b = np.r_[1e-3 * np.sum(np.abs(b)), b[1:]]
+        powers = radius ** np.arange(b.size)
+        monic = reflect_unstable(b / powers) / b[0]
+        total = float(np.sum(monic * powers))
+        g = float(np.sum(b)) / total if total != 0.0 else float(b[0])
+        k0 = np.clip(reflection_from_poly(monic), -0.999, 0.999)
+        return np.r_[g, np.arctanh(k0)]
 
 
 def _oe_start(
-    us: np.ndarray, ys: np.ndarray, nb: int, na: int, init: DiscreteTF | None, su: float, sy: float
+    us: np.ndarray, ys: np.ndarray, nb: int, na: int, init: DiscreteTF | None, su: float, sy: float,
+    zero_radius: float | None = None,
 ) -> np.ndarray:
-    """Start vector: ``init`` (rescaled to the signals scaled by ``su``, ``sy``) or ARX + Steiglitz-McBride."""
+    """Start vector: ``init`` (rescaled to the signals scaled by ``su``, ``sy``) or ARX + Steiglitz-McBride;
+    with ``zero_radius`` the numerator as :meth:`_MinPhaseOutputError.params`."""
     if init is None:
         b0, a0 = _initial_estimate(us, ys, nb, na)
-        return stable_params(b0, a0)
-    if len(init.num) != nb or len(init.den) != na + 1:
-        raise ModelError(
-            f"fit_output_error init: expected {nb} numerator and {na + 1} denominator "
-            f"coefficients, got {len(init.num)} and {len(init.den)}"
-        )
-    return stable_params(np.asarray(init.num) * su / sy, reflect_unstable(init.den))
+    else:
+        if len(init.num) != nb or len(init.den) != na + 1:
+            raise ModelError(
+                f"fit_output_error init: expected {nb} numerator and {na + 1} denominator "
+                f"coefficients, got {len(init.num)} and {len(init.den)}"
+            )
+        b0, a0 = np.asarray(init.num) * su / sy, reflect_unstable(init.den)
+    free = b0 if zero_radius is None else _MinPhaseOutputError.params(b0, zero_radius)
+    return stable_params(free, a0)
 
 
 def _oe_fit(tf: DiscreteTF, u: np.ndarray, y: np.ndarray, n_params: int, n_iter: int, converged: bool) -> OEFit:
@@ -494,6 +542,7 @@ def fit_output_error(
     init: DiscreteTF | None = None,
     *,
     segment: str = "chirp",
+    max_zero_radius: float | None = None,
 ) -> OEFit:
     """Output-error identification of P(z), Eq. 13 with the structure of Eq. 15.
 
@@ -504,7 +553,11 @@ def fit_output_error(
     Steiglitz-McBride iterations with unstable roots reflected, or ``init``. Then
     Levenberg-Marquardt with the analytic Jacobian; ``A`` is parameterised by
     reflection coefficients ``k_i = tanh(theta_i)`` so every iterate is stable.
-    Signals are scaled to unit standard deviation internally.
+    Signals are scaled to unit standard deviation internally. ``max_zero_radius`` (in (0, 1]):
+    the zeros of ``B`` are kept within that radius the same way (``b_i = g r^i c_i``, ``c`` monic
+    from reflection coefficients in (-1, 1)), for a minimum-phase P(z) with "a single real-value
+    zero" (Section III-B-2) that its inverse F(z) of Eq. 16-18 can follow; a start with zeros
+    beyond it is mirrored and pulled inside.
 
     Raises IdentificationError (``segment`` names the data, "chirp" by default) when the
     data are too short, contain NaN/inf, the input is flat or has under 1 % of its
@@ -521,8 +574,11 @@ def fit_output_error(
     sy = float(np.std(y))
     us = u / su
     ys = y / sy
-    x0 = _oe_start(us, ys, nb, na, init, su, sy)
-    problem = _OutputError(us, ys, nb, na)
+    if max_zero_radius is not None and not 0.0 < max_zero_radius <= 1.0:
+        raise ModelError(f"fit_output_error: max_zero_radius must be in (0, 1], got {max_zero_radius!r}")
+    x0 = _oe_start(us, ys, nb, na, init, su, sy, max_zero_radius)
+    problem = (_OutputError(us, ys, nb, na) if max_zero_radius is None
+               else _MinPhaseOutputError(us, ys, nb, na, max_zero_radius))
     result, n_iter = levenberg_marquardt(problem.residual, problem.jacobian, x0)
     if not np.all(np.isfinite(result.x)) or not np.all(np.isfinite(result.fun)):
         raise IdentificationError("the output-error fit diverged (non-finite parameters)", segment=segment)

@@ -33,12 +33,15 @@ coarse relay system or a dead band, would otherwise leave flat pieces).
 Inverse (Section III-C). The paper swaps input and output: the processed
 loops, read as ``u(theta)`` on a uniform output grid, give a second Everett
 surface (output -> input), built the same way; :class:`PreisachMap` keeps it
-as ``inverse_map`` (``inverse_method="swap"``). By default
-(``inverse_method="exact"``) :meth:`PreisachMap.inverse` instead solves the
+as ``inverse_map`` (``inverse_method="swap"``). With ``inverse_method="exact"``
+(the default of a map built here) :meth:`PreisachMap.inverse` instead solves the
 forward surface on its own copy of the memory (:meth:`EverettMap.solve`),
 which is the exact inverse of the identified forward map for every input
 history; the swapped surface agrees with it along the calibration loops
 only (see :class:`PreisachMap`). Forward and inverse keep their own memory.
+A protocol chooses the method (``controller.s3_inverse``);
+:func:`inverse_after_forward_error_percent` measures what each costs on the
+calibration loops.
 
 Start state (``reset``): the memory the calibration leaves. The forward map
 is driven from negative saturation through the loops' extrema, major loop
@@ -56,6 +59,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from data_schema.protocol import DEFAULT_S3_INVERSE, S3_INVERSE_METHODS
+
 from .calibration_loops import N_POINTS, LoopBranches, preprocess_loops
 from .errors import IdentificationError, ModelError
 from .everett import EverettMap
@@ -66,6 +71,7 @@ __all__ = [
     "EverettMap",
     "PreisachMap",
     "fit_everett",
+    "inverse_after_forward_error_percent",
     "preisach_from_branches",
 ]
 
@@ -83,7 +89,7 @@ class PreisachMap(StaticMap):
     with input and output swapped (Section III-C). ``inverse_method`` says how
     :meth:`inverse` works, each way with its own memory:
 
-    - ``"exact"`` (default): :meth:`EverettMap.solve` on a private copy of the
+    - ``"exact"``: :meth:`EverettMap.solve` on a private copy of the
       forward map, i.e. the exact inverse of the identified forward map for
       any input history, so ``inverse(forward(u))`` returns ``u``.
     - ``"swap"``: the paper's swapped surface through :meth:`EverettMap.predict`.
@@ -100,9 +106,9 @@ class PreisachMap(StaticMap):
     """
 
     name = "preisach"
-    INVERSE_METHODS: ClassVar[tuple[str, ...]] = ("exact", "swap")
+    INVERSE_METHODS: ClassVar[tuple[str, ...]] = S3_INVERSE_METHODS
 
-    def __init__(self, forward: EverettMap, inverse: EverettMap, inverse_method: str = "exact") -> None:
+    def __init__(self, forward: EverettMap, inverse: EverettMap, inverse_method: str = DEFAULT_S3_INVERSE) -> None:
         if not isinstance(forward, EverettMap) or not isinstance(inverse, EverettMap):
             raise ModelError("Preisach map: forward and inverse must be EverettMap instances")
         if inverse_method not in self.INVERSE_METHODS:
@@ -138,6 +144,10 @@ class PreisachMap(StaticMap):
         self.inverse_map.reset()
         if self._solver is not None:
             self._solver.reset()
+
+    def with_inverse_method(self, inverse_method: str) -> PreisachMap:
+        """The same two surfaces inverted by ``inverse_method``, with fresh memories (start state)."""
+        return PreisachMap(self.forward_map.copy(), self.inverse_map.copy(), inverse_method)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -222,12 +232,14 @@ def _everett_grid(contours: list[_Contour], n_grid: int) -> np.ndarray:
     return e
 
 
-def preisach_from_branches(branches: Sequence[LoopBranches], n_grid: int = N_GRID) -> PreisachMap:
+def preisach_from_branches(branches: Sequence[LoopBranches], n_grid: int = N_GRID,
+                           inverse_method: str = DEFAULT_S3_INVERSE) -> PreisachMap:
     """S3 from pre-processed concentric loops (major first), see the module docstring.
 
     Forward contours use ``theta(u)`` of each loop; the inverse contours the
     same branches read as ``u(theta)`` on a uniform output grid (swapping
-    input and output, Section III-C).
+    input and output, Section III-C). Both surfaces are always built;
+    ``inverse_method`` says which way :meth:`PreisachMap.inverse` works.
     """
     if len(branches) < 2:
         raise IdentificationError(f"need at least 2 concentric loops, got {len(branches)}", segment="loops")
@@ -251,11 +263,12 @@ def preisach_from_branches(branches: Sequence[LoopBranches], n_grid: int = N_GRI
     forward = EverettMap(forward.x_lo, forward.x_hi, forward.everett, forward.y_min, start)
     inverse = EverettMap(major.theta_at_min_deg, major.theta_at_max_deg, _everett_grid(inv_contours, n_grid),
                          major.u_min_kpa, theta_start)
-    return PreisachMap(forward, inverse)
+    return PreisachMap(forward, inverse, inverse_method)
 
 
 def fit_everett(
-    loops: Sequence[tuple[Any, Any]], n_grid: int = N_GRID, n_points: int = N_POINTS
+    loops: Sequence[tuple[Any, Any]], n_grid: int = N_GRID, n_points: int = N_POINTS,
+    inverse_method: str = DEFAULT_S3_INVERSE,
 ) -> PreisachMap:
     """S3 from raw concentric loops ``[(u_kpa, theta_deg), ...]`` (loop1 = major .. loopN).
 
@@ -263,4 +276,33 @@ def fit_everett(
     :func:`preisach_from_branches`. Raises :class:`IdentificationError`
     naming the offending loop.
     """
-    return preisach_from_branches(preprocess_loops(loops, n_points), n_grid)
+    return preisach_from_branches(preprocess_loops(loops, n_points), n_grid, inverse_method)
+
+
+def inverse_after_forward_error_percent(s3: PreisachMap, u_kpa: Any) -> dict[str, float]:
+    """What each S3 inverse (Section III-C) costs: RMS of ``inverse(forward(u)) - u`` per method, in %.
+
+    ``u_kpa`` (the calibration loops, in order) is run through the forward map
+    and the resulting angles through the inverse, each from the start state
+    (:meth:`PreisachMap.reset`) with its own memory, once for every method of
+    :data:`PreisachMap.INVERSE_METHODS`. The error is the RMS difference from
+    ``u`` (clamped to the map's input range, as the forward map clamps it), in
+    percent of that range. ``exact`` inverts the forward map itself and returns
+    ``u`` up to its solver's tolerance; ``swap`` runs the swapped surface, which
+    agrees with the forward map only where the loops measured it. Returns
+    ``{method: percent}``; raises :class:`ModelError` for an input without
+    finite samples.
+    """
+    u = np.asarray(u_kpa, dtype=float).ravel()
+    u = u[np.isfinite(u)]
+    if u.size == 0:
+        raise ModelError("inverse-after-forward error: no finite input samples")
+    lo, hi = s3.u_range_kpa
+    target = np.clip(u, lo, hi)
+    errors = {}
+    for method in PreisachMap.INVERSE_METHODS:
+        m = s3.with_inverse_method(method)
+        m.reset()
+        u_hat = m.inverse_array(m.forward_array(u))
+        errors[method] = float(100.0 * np.sqrt(np.mean((u_hat - target) ** 2)) / (hi - lo))
+    return errors

@@ -8,6 +8,8 @@ S2) and :mod:`controller.preisach` (S3), which both stand on their own.
 """
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -24,7 +26,11 @@ from .static_maps import (
     fit_polynomial,
 )
 
-__all__ = ["STATIC_MAPS", "static_map_from_dict", "fit_static_maps"]
+__all__ = ["STATIC_MAPS", "static_map_from_dict", "fit_static_maps", "fit_static_map", "loop_smoothing"]
+
+_SMOOTHING_MEMORY = 8
+"""How many loop sets' smoothing parameters :func:`fit_static_maps` remembers for :func:`loop_smoothing`."""
+_smoothing_memo: OrderedDict[str, list[tuple[float, float]]] = OrderedDict()
 
 STATIC_MAPS: dict[str, type[StaticMap]] = {
     LinearSpringMap.name: LinearSpringMap,  # S1
@@ -44,6 +50,64 @@ def static_map_from_dict(d: Mapping[str, Any]) -> StaticMap:
     return cls.from_dict(d)
 
 
+def _digest(loops: Sequence[tuple[Any, Any]]) -> str:
+    h = hashlib.sha1()
+    for u, y in loops:
+        for a in (u, y):
+            arr = np.ascontiguousarray(a, dtype=float)
+            h.update(str(arr.shape).encode())
+            h.update(arr.tobytes())
+    return h.hexdigest()
+
+
+def _remember(loops: Sequence[tuple[Any, Any]], branches: Sequence[Any]) -> None:
+    key = _digest(loops)
+    _smoothing_memo[key] = [b.smoothing for b in branches]
+    _smoothing_memo.move_to_end(key)
+    while len(_smoothing_memo) > _SMOOTHING_MEMORY:
+        _smoothing_memo.popitem(last=False)
+
+
+def loop_smoothing(loops: Sequence[tuple[Any, Any]]) -> list[tuple[float, float]]:
+    """Per loop, the (loading, unloading) smoothing-spline parameters the GCV of the loop processing
+    (Section III-B-1, :func:`controller.calibration_loops.preprocess_loops`) chooses for ``loops``.
+
+    Remembered from the last :func:`fit_static_maps` calls on the same data (so the joint
+    refinement can refit the map on the deconvolved loops without tuning the splines again);
+    computed when not remembered.
+    """
+    found = _smoothing_memo.get(_digest(loops))
+    if found is not None:
+        return list(found)
+    branches = preprocess_loops(loops)
+    _remember(loops, branches)
+    return [b.smoothing for b in branches]
+
+
+def fit_static_map(name: str, loops: Sequence[tuple[Any, Any]], like: StaticMap | None = None,
+                   smoothing: Sequence[tuple[float, float]] | None = None) -> StaticMap:
+    """One of S1-S3 (``name``) from the loops, exactly as :func:`fit_static_maps` fits it.
+
+    Used by the joint refinement (:mod:`controller.refine`), which refits the map on the loops'
+    output with the dynamics removed. ``like``: an S3 map whose ``inverse_method`` the new one
+    keeps. ``smoothing``: the loop processing's spline parameters per loop (e.g.
+    :func:`loop_smoothing` of the measured loops); default: chosen by GCV.
+    """
+    branches = preprocess_loops(loops, smoothing=smoothing)
+    if name == "S3":
+        if isinstance(like, PreisachMap):
+            return preisach_from_branches(branches, inverse_method=like.inverse_method)
+        return preisach_from_branches(branches)
+    major = branches[0]
+    u = np.r_[major.u_kpa, major.u_kpa]
+    theta = np.r_[major.theta_loading_deg, major.theta_unloading_deg]
+    if name == "S1":
+        return fit_linear_spring(u, theta, segment=major.name)
+    if name == "S2":
+        return fit_polynomial(u, theta, segment=major.name)
+    raise ModelError(f"fit_static_map: name must be S1, S2 or S3, got {name!r}")
+
+
 def fit_static_maps(loops: Sequence[tuple[Any, Any]]) -> dict[str, StaticMap]:
     """S1, S2 and S3 from the concentric calibration loops (Sections III-B-1, IV-A).
 
@@ -53,6 +117,7 @@ def fit_static_maps(loops: Sequence[tuple[Any, Any]]) -> dict[str, StaticMap]:
     Returns ``{"S1": ..., "S2": ..., "S3": ...}``.
     """
     branches = preprocess_loops(loops)
+    _remember(loops, branches)
     major = branches[0]
     u = np.r_[major.u_kpa, major.u_kpa]
     theta = np.r_[major.theta_loading_deg, major.theta_unloading_deg]

@@ -49,9 +49,11 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 
 from .channels import MODEL_NAMES
 from .errors import SchemaError
-from .protocol import ModelName, StrictModel
+from .protocol import S3_INVERSE_METHODS, ModelName, StrictModel
 
 MODEL_FILE_SCHEMA_VERSION = 1
+PREISACH_TYPE = "preisach"
+"""The ``static["type"]`` of an S3/D3 map (``controller.preisach.PreisachMap.name``)."""
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 
@@ -118,14 +120,20 @@ class FitFigures(StrictModel):
     var(e) / var(theta))``. ``loops_nrmse``: the static map on the four loops.
     ``everett_error_percent`` (S3/D3 only): per loop, the RMS error of the
     Everett/Preisach reconstruction in percent of the major loop's output
-    range. ``p_dc_gain`` (D only): the DC gain of P(z) as fitted, before it
-    was normalised to 1. ``inverse_weighted_error`` (D only): the Eq. 17 cost.
+    range. ``s3_inverse_error_swap_percent`` and ``s3_inverse_error_exact_percent``
+    (S3/D3 only): the RMS of ``inverse(forward(u)) - u`` over the loops for each
+    S3 inverse (Section III-C), in percent of the input range; the one the model
+    runs is its static payload's ``inverse_method``. ``p_dc_gain`` (D only): the
+    DC gain of P(z) as fitted, before it was normalised to 1.
+    ``inverse_weighted_error`` (D only): the Eq. 17 cost.
     """
 
     nrmse: FiniteFloat
     vaf_percent: FiniteFloat
     loops_nrmse: FiniteFloat
     everett_error_percent: dict[str, FiniteFloat] | None = None
+    s3_inverse_error_swap_percent: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = None
+    s3_inverse_error_exact_percent: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = None
     p_dc_gain: FiniteFloat | None = None
     inverse_weighted_error: FiniteFloat | None = None
     oe_converged: bool | None = None
@@ -137,15 +145,24 @@ class ModelEntry(StrictModel):
 
     name: ModelName
     static: dict[str, Any]
-    """``StaticMap.to_dict()``: JSON-able parameters, dispatched on ``static["type"]``."""
+    """``StaticMap.to_dict()``: JSON-able parameters, dispatched on ``static["type"]``; a Preisach
+    map (S3, D3) says how it is inverted in ``inverse_method`` (one of :data:`S3_INVERSE_METHODS`)."""
     lti: LTIEntry | None = None
     inverse: InverseEntry | None = None
     fit: FitFigures
+
+    @property
+    def s3_inverse(self) -> str | None:
+        """The Preisach map's ``inverse_method`` (``swap`` | ``exact``), None for S1, S2, D1, D2."""
+        return self.static.get("inverse_method") if self.static.get("type") == PREISACH_TYPE else None
 
     @model_validator(mode="after")
     def _dynamic_parts(self) -> ModelEntry:
         if "type" not in self.static:
             raise ValueError(f"model {self.name}: static map payload has no 'type'")
+        if self.static["type"] == PREISACH_TYPE and self.static.get("inverse_method") not in S3_INVERSE_METHODS:
+            raise ValueError(f"model {self.name}: the Preisach map's inverse_method must be one of "
+                             f"{list(S3_INVERSE_METHODS)}, got {self.static.get('inverse_method')!r}")
         dynamic = self.name.startswith("D")
         if dynamic and (self.lti is None or self.inverse is None):
             raise ValueError(f"model {self.name} is dynamic and needs both 'lti' and 'inverse'")
@@ -180,7 +197,15 @@ class ModelFile(StrictModel):
         missing = [m for m in MODEL_NAMES if m not in self.models]
         if missing:
             raise ValueError(f"models {missing} are missing (a model file holds all of {list(MODEL_NAMES)})")
+        methods = {key: entry.s3_inverse for key, entry in self.models.items() if entry.s3_inverse is not None}
+        if len(set(methods.values())) > 1:
+            raise ValueError(f"the Preisach maps are inverted differently ({methods}): one calibration, one S3 inverse")
         return self
+
+    @property
+    def s3_inverse(self) -> str | None:
+        """How the file's Preisach maps (S3, D3) are inverted, ``swap`` | ``exact``; None without one."""
+        return next((e.s3_inverse for e in self.models.values() if e.s3_inverse is not None), None)
 
     def to_json(self) -> str:
         """JSON text (indented); floats round-trip exactly."""

@@ -58,10 +58,13 @@ __all__ = [
     "REGULATOR_MAX_KPA",
     "PRESSURE_RANGE_VENT_S",
     "WRIST_RANGE_DEG",
+    "S3InverseMethod",
+    "S3_INVERSE_METHODS",
+    "DEFAULT_S3_INVERSE",
 ]
 
 from collections import Counter
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -113,6 +116,13 @@ Count = Annotated[int, Field(gt=0, le=MAX_COUNT)]
 AngleDeg = Annotated[float, Field(gt=0, le=WRIST_RANGE_DEG, allow_inf_nan=False)]
 Condition = Literal["none", "static", "dynamic", "dynamic_nolpv"]
 ModelName = Literal["S1", "S2", "S3", "D1", "D2", "D3"]
+S3InverseMethod = Literal["swap", "exact"]
+"""How S3's Preisach map is inverted (Section III-C): ``swap`` the paper's swapped Everett surface
+(output -> input, built from the same loops), ``exact`` the numerical inversion of the forward map."""
+S3_INVERSE_METHODS: tuple[str, ...] = get_args(S3InverseMethod)
+"""The values of :data:`S3InverseMethod`, the paper's first."""
+DEFAULT_S3_INVERSE = "exact"
+"""The S3 inverse of a protocol that does not say (the shipped study protocols say ``swap``)."""
 
 
 class LocatedValueError(ValueError):
@@ -330,6 +340,11 @@ class ControllerSettings(StrictModel):
     """|measured angle - output of F(z)| at or below which rho = 0 (the filter low-passes), deg (Eq. 20: 5 deg)."""
     lpv_upper_deg: PositiveFloat = 10.0
     """|measured angle - output of F(z)| at or above which rho = 1 (F(z) passes untouched), deg (Eq. 20: 10 deg)."""
+    s3_inverse: S3InverseMethod = DEFAULT_S3_INVERSE
+    """How the S3 and D3 models invert their Preisach map (Section III-C): ``swap``, the paper's method, runs the
+    swapped Everett surface (angle -> pressure, identified from the same loops); ``exact`` inverts the identified
+    forward map numerically, so inverse(forward(u)) = u. The fit table and models.json give both methods'
+    inverse-after-forward error on the calibration loops."""
 
     @model_validator(mode="after")
     def _bounds_ordered(self) -> ControllerSettings:

@@ -21,6 +21,11 @@ rig:
   springs: false
   hardware_max_pressure_kpa: 200   # Festo VEAB-L-26-D9: 0-2 bar
 
+# Feedforward trials apply no assistance (alpha is not used); S3 and D3 invert their
+# Preisach map through the swapped Everett surface, the paper's method (Section III-C).
+controller:
+  s3_inverse: swap
+
 # Participant metadata asked for at session start (studyrunner run --info KEY=VALUE or
 # --info-file; a dry run simulates it); exported to participants.tsv by export-bids.
 participant_info:

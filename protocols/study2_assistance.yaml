@@ -51,6 +51,7 @@ controller:
   lpv_gamma: 0.83              # LPV factor of Eq. 19-20 (DESIGN.md reading of 0.83)
   lpv_lower_deg: 5
   lpv_upper_deg: 10
+  s3_inverse: swap             # Section III-C: the swapped Everett surface (the paper's S3 inverse)
 
 # Participant metadata asked for at session start (studyrunner run --info KEY=VALUE or
 # --info-file; a dry run simulates it); exported to participants.tsv by export-bids.

@@ -13,16 +13,15 @@ from __future__ import annotations
 __all__ = ["BlockContext", "BlockExecutor", "EXECUTORS", "execute_block"]
 
 import json
-import math
 from collections.abc import Callable
 from typing import Any
 
-from controller.errors import ControllerError, IdentificationError
+from controller.errors import ControllerError, IdentificationError, ModelError
 from controller.excitation import calibration_excitation
 from controller.hammerstein import load_models
 from controller.identify import identify
 from controller.laws import make_law
-from controller.stability import stability_margin
+from controller.stability import LAW_FIT, law_stability
 from data_schema.protocol import Protocol
 from data_schema.rig import ParticipantTask
 from data_schema.session import TrialRecord
@@ -36,8 +35,13 @@ from .storage.store import SessionStore
 from .trajectories import TargetSequence, sine_deg, triangle_deg, triangle_period_s
 from .trial import TrialData, TrialRunner
 
-ASSISTED_LAWS = ("static", "dynamic", "dynamic_nolpv")
+ASSISTED_LAWS = tuple(LAW_FIT)
 """Laws that feed back the measured angle (Eq. 2) and so need the Eq. 6-8 stability check."""
+
+
+CALIBRATION_TABLE_COLUMNS = ("model", "static_map", "nrmse", "vaf_percent", "everett_error_percent", "s3_inverse",
+                             "s3_inverse_error_swap_percent", "s3_inverse_error_exact_percent")
+"""The fit table's columns the operator sees after a calibration (``IdentificationResult.fit_table``)."""
 
 
 class BlockContext:
@@ -90,32 +94,37 @@ class BlockContext:
                         u_range_kpa=(-rng["ext"], rng["flex"]))
 
     def controller_info(self, law_name: str) -> dict:
-        """What ``trial.json`` records of the law: parameters, model file, stability margin."""
+        """What ``trial.json`` records of the law: parameters, S3 inverse, model file, stability margin.
+
+        ``s3_inverse`` is how the session's S3 and D3 invert their Preisach map (the
+        protocol's ``controller.s3_inverse``; :meth:`_load_models` refuses a models file
+        that says otherwise).
+        """
         c = self.protocol.controller
         info = {"law": law_name, "alpha": c.alpha, "lpv_gamma": c.lpv_gamma,
-                "lpv_bounds_deg": [c.lpv_lower_deg, c.lpv_upper_deg],
+                "lpv_bounds_deg": [c.lpv_lower_deg, c.lpv_upper_deg], "s3_inverse": c.s3_inverse,
                 "model_file_sha256": self.models_sha256}
         if law_name in ASSISTED_LAWS:
             info["stability"] = self.stability(law_name)
         return info
 
     def stability(self, law_name: str) -> dict:
-        """Eq. 6-8 margin for the law's own model, checked before every assisted trial.
+        """The law's own stability condition (Eq. 6-8, Eq. 11), checked before every assisted trial.
 
-        The static law uses S3, whose fit error is taken on the quasi-static loops
-        it models (``loops_nrmse``); the dynamic laws use D3's output-error NRMSE on
-        the chirp. When the margin is not shown to be positive the operator must
+        :func:`controller.stability.law_stability`, the same check as
+        ``IdentificationResult.stability``: the static law's condition with lambda from
+        S3's fit on the quasi-static loops, the dynamic laws' (Eq. 8) with lambda from D3's
+        output-error NRMSE on the chirp. When stability is not shown the operator must
         confirm (a dry run goes on and logs it).
         """
-        name, key = ("S3", "loops_nrmse") if law_name == "static" else ("D3", "nrmse")
-        fit_nrmse = self.models[name].fit.get(key)
         alpha = self.protocol.controller.alpha
-        if fit_nrmse is None or not math.isfinite(fit_nrmse) or not 0 <= fit_nrmse < 1:
-            report = {"stable": None, "alpha": alpha, "model": name, "fit_nrmse": fit_nrmse,
-                      "message": f"{name} has no usable fit error ({key}={fit_nrmse}); stability not shown"}
-        else:
-            report = stability_margin(alpha, fit_nrmse=fit_nrmse).to_dict()
-            report["model"] = name
+        try:
+            report = law_stability(law_name, alpha, self.models).to_dict()
+        except ModelError as error:
+            name, key = LAW_FIT[law_name]
+            model = self.models.get(name)
+            report = {"stable": None, "law": law_name, "alpha": alpha, "model": name,
+                      "fit_nrmse": model.fit.get(key) if model is not None else None, "message": str(error)}
         if not report.get("stable"):
             self.observer.message(f"WARNING: {report['message']}")
             self.store.log_event("stability_warning", report["message"])
@@ -130,6 +139,10 @@ class BlockContext:
         except (ValueError, ControllerError) as error:
             raise StudyRunnerError(f"{self.store.manifest.models_file} is not a valid models file for this "
                                    f"session: {str(error).splitlines()[0]}") from error
+        wanted = self.protocol.controller.s3_inverse
+        if model_file.s3_inverse not in (None, wanted):
+            raise StudyRunnerError(f"{self.store.manifest.models_file} inverts S3 by '{model_file.s3_inverse}', "
+                                   f"the protocol says controller.s3_inverse: {wanted}")
 
 
 BlockExecutor = Callable[[BlockContext, TrialRecord, Any], None]
@@ -191,7 +204,7 @@ def run_calibration(ctx: BlockContext, record: TrialRecord, block) -> None:
     def finalize(data: TrialData) -> dict:
         try:
             result = identify(data.t_s, data.u_kpa, data.theta_deg, exc.segments, n_loops=block.loops,
-                              dt_s=1.0 / ctx.protocol.rig.loop_rate_hz)
+                              dt_s=1.0 / ctx.protocol.rig.loop_rate_hz, s3_inverse=ctx.protocol.controller.s3_inverse)
         except IdentificationError as error:
             ctx.observer.message(f"identification failed: {error}")
             raise TrialAborted(f"identification failed: {error} (recording kept in {data.record.folder})") from None
@@ -199,8 +212,8 @@ def run_calibration(ctx: BlockContext, record: TrialRecord, block) -> None:
         written = ctx.store.write_models(result.to_model_file(source_sha256), result.figures())
         ctx.models_sha256 = written.sha256
         ctx.models = result.models
-        table = result.fit_table()[["model", "static_map", "nrmse", "vaf_percent", "everett_error_percent"]]
-        ctx.observer.message("identified models:\n" + table.to_string(index=False, float_format="%.3f"))
+        table = result.fit_table()[list(CALIBRATION_TABLE_COLUMNS)]
+        ctx.observer.message("identified models:\n" + table.to_string(index=False, float_format="%.3f", na_rep="-"))
         ctx.store.log_event("models_identified", f"{len(result.models)} models, {len(written.figures)} plots",
                             trial_index=record.index)
         sampling = result.sampling.note()

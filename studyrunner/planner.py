@@ -33,6 +33,7 @@ import pandas as pd
 
 from data_schema.layout import PARTICIPANT_ID_RULE, is_participant_id
 from data_schema.protocol import (
+    DEFAULT_S3_INVERSE,
     PRESSURE_RANGE_VENT_S,
     AssistedTrackingBlock,
     CalibrationBlock,
@@ -52,6 +53,10 @@ from data_schema.session import PlannedTrial
 from .errors import PlanError
 from .latin import balanced_latin_square, order_items
 from .texttable import text_table
+
+S3_INVERSE_TEXT = {"swap": "the paper's swapped Everett surface",
+                   "exact": "numerical inverse of the forward Everett map"}
+"""How the plan names each S3 inverse (``controller.s3_inverse``)."""
 
 _ROW_COLUMNS = ("index", "block_id", "kind", "condition", "parameter", "parameter_value", "parameter_unit",
                 "repetition", "planned_duration_s", "rest_after_s")
@@ -74,6 +79,8 @@ class Plan:
     seed: int
     protocol_sha256: str
     trials: list[PlannedTrial] = field(default_factory=list)
+    s3_inverse: str = DEFAULT_S3_INVERSE
+    """How S3 and D3 will invert their Preisach map (the protocol's ``controller.s3_inverse``)."""
 
     @property
     def total_duration_s(self) -> float:
@@ -103,7 +110,7 @@ class Plan:
         return pd.DataFrame(self.to_rows(), columns=list(_ROW_COLUMNS))
 
     def to_json(self, indent: int | None = 2) -> str:
-        """JSON document: study, participant, enrolment, seed, sha256, total and every trial."""
+        """JSON document: study, participant, enrolment, seed, sha256, S3 inverse, total and every trial."""
         document = {
             "study_id": self.study_id,
             "protocol_version": self.protocol_version,
@@ -111,6 +118,7 @@ class Plan:
             "participant_id": self.participant_id,
             "enrolment": self.enrolment,
             "seed": self.seed,
+            "s3_inverse": self.s3_inverse,
             "n_trials": len(self.trials),
             "total_duration_s": self.total_duration_s,
             "trials": [t.model_dump(mode="json") for t in self.trials],
@@ -199,6 +207,7 @@ def plan_session(
         seed=seed,
         protocol_sha256=sha,
         trials=trials,
+        s3_inverse=protocol.controller.s3_inverse,
     )
 
 
@@ -379,6 +388,7 @@ def format_plan_table(plan: Plan) -> str:
         f"enrolment {enrolment}",
         f"protocol sha256 {plan.protocol_sha256}",
         f"seed {plan.seed}",
+        f"S3 inverse {plan.s3_inverse} ({S3_INVERSE_TEXT[plan.s3_inverse]}, Section III-C)",
         "",
         *text_table(header, body, right={0, 5, 6, 7}),
         "",

@@ -31,6 +31,7 @@ from pydantic import ValidationError
 from controller.identify import IdentificationResult, identify
 from data_schema.layout import KIN_FILE, SIDECAR_FILE, figure_file_name
 from data_schema.model_file import ModelFile, write_model_file
+from data_schema.protocol import DEFAULT_S3_INVERSE
 from data_schema.session import Segment
 
 from ..errors import SessionStoreError
@@ -151,7 +152,8 @@ def _loop_period(sidecar: dict[str, Any]) -> float | None:
     return 1.0 / float(rate) if isinstance(rate, int | float) and rate > 0 else None
 
 
-def _identify_quietly(recording: CalibrationRecording, progress=None) -> IdentificationResult:
+def _identify_quietly(recording: CalibrationRecording, progress=None,
+                      s3_inverse: str = DEFAULT_S3_INVERSE) -> IdentificationResult:
     """Run the identification with numpy's floating-point warnings silenced: data it cannot
     fit ends in one :class:`~controller.errors.IdentificationError`, not a page of warnings."""
     with np.errstate(all="ignore"), warnings.catch_warnings():
@@ -159,7 +161,8 @@ def _identify_quietly(recording: CalibrationRecording, progress=None) -> Identif
         warnings.simplefilter("ignore", np.exceptions.RankWarning)
         try:
             return identify(recording.t_s, recording.u_kpa, recording.theta_deg, recording.segments,
-                            n_loops=recording.n_loops, dt_s=recording.dt_s, progress=progress)
+                            n_loops=recording.n_loops, dt_s=recording.dt_s, progress=progress,
+                            s3_inverse=s3_inverse)
         except (np.linalg.LinAlgError, FloatingPointError, OverflowError) as error:
             raise SessionStoreError(f"{recording.trial_dir / KIN_FILE}: the models cannot be identified from "
                                     f"this recording (numerical failure: {error})") from error
@@ -167,7 +170,7 @@ def _identify_quietly(recording: CalibrationRecording, progress=None) -> Identif
 
 def fit_calibration_trial(
     trial_dir: str | Path, out_path: str | Path, plots_dir: str | Path | None = None, *, force: bool = False,
-    progress: Callable[[str], None] | None = None,
+    progress: Callable[[str], None] | None = None, s3_inverse: str = DEFAULT_S3_INVERSE,
 ) -> tuple[IdentificationResult, ModelFile, list[Path]]:
     """Identify S1-D3 from a calibration trial, write the model file and (optionally) the fit plots.
 
@@ -177,7 +180,8 @@ def fit_calibration_trial(
     :class:`~studyrunner.errors.OutputRefusedError`). Nothing is written when
     identification fails (the :class:`~controller.errors.IdentificationError`
     propagates). The model file is written last and atomically. Returns the
-    result, the model file and the plot paths. ``progress`` gets one line per stage.
+    result, the model file and the plot paths. ``progress`` gets one line per stage;
+    ``s3_inverse`` how S3 and D3 invert their Preisach map (:func:`controller.identify.identify`).
     """
     say = progress or (lambda _text: None)
     check_output_file(out_path, force=force)
@@ -185,7 +189,7 @@ def fit_calibration_trial(
         check_output_dir(plots_dir, force=force)
     say(f"reading {Path(trial_dir) / KIN_FILE}")
     recording = read_calibration_trial(trial_dir)
-    result = _identify_quietly(recording, progress)
+    result = _identify_quietly(recording, progress, s3_inverse)
     model_file = result.to_model_file(recording.sha256)
     plots: list[Path] = []
     if plots_dir is not None:

@@ -1,10 +1,17 @@
 """Regenerate ``tests/analysis/golden_tables/``: what ``analyze`` writes for a small fixed data set.
 
-The golden files were produced by the ``analysis`` package of commit
+The golden files were first produced by the ``analysis`` package of commit
 06c147dc99402f2a2425106934882d9712933c7d (the analysis before the speed work of issue 17; run as
-``PYTHONPATH=<that package's parent> python tests/analysis/make_golden_tables.py``) and ``tests/analysis/test_tables_unchanged.py`` compares the
-current code against them, byte for byte. Regenerate them ONLY when a change of results is
-intended, and explain that change in the commit that regenerates them:
+``PYTHONPATH=<that package's parent> python tests/analysis/make_golden_tables.py``) and
+``tests/analysis/test_tables_unchanged.py`` compares the current code against them, byte for byte.
+Regenerated once since, for issue 12 (intended changes, checked against the earlier golden files):
+new columns (df, CIs, inference, bh_family, Cohen's d_z, the trial slope's df and CI, the
+reaching speed), the two normalised tables, the contrast dynamic - dynamic_nolpv, p values from
+Satterthwaite t instead of Wald z, standard errors from lme4's covariance (up to 0.9 % apart on
+the unbalanced cells; every estimate and every study-1 number unchanged to the last digit), the
+singular-fit SD values in ``warnings`` (all below 1e-6 residual SDs, at the boundary either way),
+Fig. 6b's normalised panel and Figs. 4b right and 4c. Regenerate them ONLY when a change of results
+is intended, and explain that change in the commit that regenerates them:
 
     python tests/analysis/make_golden_tables.py
 

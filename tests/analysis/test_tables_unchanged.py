@@ -1,4 +1,4 @@
-"""The results ``analyze`` writes are those of the code before the speed work (issue 17), to the last digit.
+"""The results ``analyze`` writes are those of the golden folder, to the last digit.
 
 ``golden_tables/`` was written by ``make_golden_tables.py`` (its docstring says by which commit and
 when it may be regenerated) from a small fixed data set. Both ways of running are compared with it:
@@ -45,8 +45,8 @@ def in_process(golden_data, tmp_path_factory):
 
 def test_the_golden_folder_holds_every_table():
     assert TABLE_NAMES == ["condition_summary.csv", "replication.csv", "study1_paired_tests.csv",
-                           "study2_contrasts.csv", "study2_models.csv", "summary.md", "summary.tex",
-                           "trial_metrics.csv"]
+                           "study2_contrasts.csv", "study2_models.csv", "study2_normalised_participants.csv",
+                           "study2_normalised_summary.csv", "summary.md", "summary.tex", "trial_metrics.csv"]
 
 
 @pytest.mark.parametrize("name", TABLE_NAMES)

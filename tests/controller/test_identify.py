@@ -18,11 +18,13 @@ import pytest
 from hammerstein_testsystem import DT, MAX_EXT_KPA, MAX_FLEX_KPA, simulate, true_plant
 from scipy import signal
 
-from controller.errors import IdentificationError
+from controller.errors import IdentificationError, ModelError
 from controller.excitation import calibration_excitation
 from controller.hammerstein import HammersteinModel, load_models
 from controller.identify import FIT_TABLE_COLUMNS, identify
 from controller.laws import LAW_NAMES, make_law
+from controller.preisach import PreisachMap
+from controller.stability import law_stability
 from data_schema.channels import MODEL_NAMES
 from data_schema.model_file import ModelFile
 
@@ -150,13 +152,21 @@ def test_model_file_carries_range_sample_time_and_source(result):
     assert mf.models["D3"].fit.everett_error_percent is not None
 
 
-def test_stability_report_uses_the_d3_fit(result):
+def test_stability_report_uses_the_laws_own_model_and_condition(result):
     nrmse = result.models["D3"].fit["nrmse"]
-    report = result.stability(0.3)
-    assert report.lam == pytest.approx(1.0 - nrmse)
-    assert report.margin == pytest.approx(0.3 - nrmse)
-    assert report.stable is (0.3 - nrmse >= 0)
+    for law in ("dynamic", "dynamic_nolpv"):
+        report = result.stability(0.3, law)
+        assert report.law == law and report.model == "D3"
+        assert report.lam == pytest.approx(1.0 - nrmse)
+        assert report.margin == pytest.approx(0.3 - nrmse)
+        assert report.stable is (0.3 - nrmse >= 0)
+    assert result.stability(0.3) == result.stability(0.3, "dynamic")
     assert result.stability(nrmse / 2).stable is False
+    loops_nrmse = result.models["S3"].fit["loops_nrmse"]
+    static = result.stability(nrmse / 2, "static")  # Eq. 11's law: stable wherever Kp > k
+    assert static.model == "S3" and static.lam == pytest.approx(1.0 - loops_nrmse)
+    assert static.stable and static.margin == pytest.approx(nrmse / 2 - loops_nrmse + 50.0 / 1.5)
+    assert static == law_stability("static", nrmse / 2, result.models)
 
 
 def test_figures_are_returned_by_stem_and_save_as_png(result, tmp_path):
@@ -271,3 +281,83 @@ def test_loop_count_follows_n_loops():
     assert set(result.models["S3"].fit["everett_error_percent"]) == {"loop1", "loop2", "loop3"}
     with pytest.raises(IdentificationError, match="loop3: segment not expected"):
         identify(exc.t_s, exc.u_kpa, y, exc.segments, n_loops=2)
+
+
+# --- issue 12 item 1: the S3 inverse is chosen at identification; both methods' cost is reported
+
+
+@pytest.fixture(scope="module")
+def swap_result(recording):
+    exc, t, u, y = recording
+    return identify(t, u, y, exc.segments, s3_inverse="swap")
+
+
+def test_s3_inverse_is_the_chosen_one_and_changes_no_fitted_parameter(result, swap_result):
+    for name in ("S3", "D3"):
+        assert result.models[name].static.inverse_method == "exact"
+        assert swap_result.models[name].static.inverse_method == "swap"
+        swap_map, exact_map = swap_result.models[name].static, result.models[name].static
+        for side in ("forward_map", "inverse_map"):
+            a, b = getattr(swap_map, side), getattr(exact_map, side)
+            np.testing.assert_allclose(a.everett, b.everett, rtol=1e-9, atol=1e-12)
+            assert (a.x_lo, a.x_hi, a.y_min) == pytest.approx((b.x_lo, b.x_hi, b.y_min), rel=1e-12)
+        swap_fit, exact_fit = swap_result.models[name].fit, result.models[name].fit
+        assert set(swap_fit) == set(exact_fit)
+        for key, value in exact_fit.items():  # the same fit, up to floating-point reordering
+            expected = pytest.approx(value, rel=1e-9) if isinstance(value, float) else value
+            assert swap_fit[key] == expected, key
+    for part in ("plant", "inverse"):
+        np.testing.assert_allclose(getattr(swap_result.models["D3"], part).num,
+                                   getattr(result.models["D3"], part).num, rtol=1e-9)
+        np.testing.assert_allclose(getattr(swap_result.models["D3"], part).den,
+                                   getattr(result.models["D3"], part).den, rtol=1e-9)
+    for name in ("S1", "S2", "D1", "D2"):
+        assert not isinstance(swap_result.models[name].static, PreisachMap)
+        assert "s3_inverse_error_swap_percent" not in swap_result.models[name].fit
+
+
+def test_both_inverse_after_forward_errors_are_reported(result, swap_result):
+    """Reference: the loops' input through the stored forward map, then each inverse, against the input."""
+    loop_u = np.concatenate(result.trace.loop_u_kpa)
+    s3 = result.models["S3"].static
+    lo, hi = s3.u_range_kpa
+    for method in ("swap", "exact"):
+        m = PreisachMap(s3.forward_map.copy(), s3.inverse_map.copy(), method)
+        m.reset()
+        theta = np.array([m.forward(v) for v in loop_u])
+        m.reset()  # forward and inverse keep their own memories: this resets both to the start state
+        u_hat = np.array([m.inverse(v) for v in theta])
+        expected = 100.0 * np.sqrt(np.mean((u_hat - loop_u) ** 2)) / (hi - lo)
+        for res in (result, swap_result):
+            assert res.models["S3"].fit[f"s3_inverse_error_{method}_percent"] == pytest.approx(expected, rel=1e-9)
+            assert res.models["D3"].fit[f"s3_inverse_error_{method}_percent"] == pytest.approx(expected, rel=1e-9)
+    fit = result.models["S3"].fit
+    assert fit["s3_inverse_error_exact_percent"] < 1e-6  # the exact inverse of the forward map
+    assert 0.05 < fit["s3_inverse_error_swap_percent"] < 5.0  # the swapped surface: measured 3.2 % here
+    rows = swap_result.fit_table().set_index("model")
+    assert list(rows["s3_inverse"]) == ["", "", "swap", "", "", "swap"]
+    assert rows.loc["D3", "s3_inverse_error_swap_percent"] == fit["s3_inverse_error_swap_percent"]
+    assert math.isnan(rows.loc["D1", "s3_inverse_error_exact_percent"])
+
+
+@pytest.mark.parametrize("method", ["swap", "exact"])
+def test_model_file_round_trips_the_s3_inverse(result, swap_result, method):
+    res = swap_result if method == "swap" else result
+    model_file = ModelFile.from_json(res.to_model_file(SHA).to_json())
+    assert model_file.s3_inverse == method
+    assert model_file.models["D3"].fit.s3_inverse_error_swap_percent == \
+        res.models["D3"].fit["s3_inverse_error_swap_percent"]
+    loaded = load_models(model_file)
+    assert loaded["S3"].static.inverse_method == loaded["D3"].static.inverse_method == method
+    theta = np.linspace(-10.0, 15.0, 400)
+    for name in ("S3", "D3"):
+        loaded[name].static.reset()
+        res.models[name].static.reset()
+        np.testing.assert_array_equal(loaded[name].static.inverse_array(theta),
+                                      res.models[name].static.inverse_array(theta))
+
+
+def test_unknown_s3_inverse_is_refused(recording):
+    exc, t, u, y = recording
+    with pytest.raises(ModelError, match=r"s3_inverse: must be one of \['swap', 'exact'\], got 'newton'"):
+        identify(t, u, y, exc.segments, s3_inverse="newton")

@@ -15,7 +15,12 @@ from hypothesis import strategies as st
 from preisach_testsystems import P_EXT_KPA, P_FLEX_KPA, RelayPreisach, calibration
 
 from controller.errors import IdentificationError, ModelError
-from controller.preisach import EverettMap, PreisachMap, fit_everett
+from controller.preisach import (
+    EverettMap,
+    PreisachMap,
+    fit_everett,
+    inverse_after_forward_error_percent,
+)
 from controller.static_models import static_map_from_dict
 
 LO, HI = -40.0, 60.0
@@ -230,3 +235,45 @@ def test_fit_everett_rejects_a_single_loop():
     with pytest.raises(IdentificationError, match="at least 2") as info:
         fit_everett(loops[:1])
     assert info.value.segment == "loops"
+
+
+# ---------------------------------------------------------------- choosing the inverse (issue 12 item 1)
+
+
+@pytest.mark.parametrize("method", ["swap", "exact"])
+def test_the_inverse_method_is_chosen_when_fitting_or_afterwards(method):
+    loops, _, _ = calibration(RelayPreisach(), noise_db=None)
+    s3 = fit_everett(loops, inverse_method=method)
+    assert s3.inverse_method == method and s3.to_dict()["inverse_method"] == method
+    other = "exact" if method == "swap" else "swap"
+    switched = s3.with_inverse_method(other)
+    assert switched.inverse_method == other
+    assert switched.forward_map is not s3.forward_map and switched.inverse_map is not s3.inverse_map
+    assert {k: v for k, v in switched.to_dict().items() if k != "inverse_method"} == \
+        {k: v for k, v in s3.to_dict().items() if k != "inverse_method"}
+    with pytest.raises(ModelError, match="inverse_method"):
+        s3.with_inverse_method("newton")
+
+
+def test_inverse_after_forward_error_of_each_method(fitted):
+    """Reference: the same chain written out with scalar calls on separate copies; the map's memory is untouched."""
+    s3, _, u_all, _ = fitted
+    s3.reset()
+    s3.forward_array(u_all[:500])
+    memory = (s3.forward_map.memory, s3.inverse_map.memory)
+    u = np.r_[u_all, HI + 5.0, LO - 5.0]  # beyond the range: compared with the clamped input
+    errors = inverse_after_forward_error_percent(s3, u)
+    assert (s3.forward_map.memory, s3.inverse_map.memory) == memory
+    assert set(errors) == {"swap", "exact"}
+    for method, value in errors.items():
+        forward = PreisachMap(s3.forward_map.copy(), s3.inverse_map.copy(), method)
+        inverse = PreisachMap(s3.forward_map.copy(), s3.inverse_map.copy(), method)
+        forward.reset()
+        inverse.reset()
+        u_hat = np.array([inverse.inverse(forward.forward(float(v))) for v in u])
+        expected = 100 * np.sqrt(np.mean((u_hat - np.clip(u, LO, HI)) ** 2)) / (HI - LO)
+        assert value == pytest.approx(expected, rel=1e-12)
+    assert errors["exact"] < 1e-9
+    assert 0.05 < errors["swap"] < 2.0  # measured 0.32 %: the swapped surface misses where the loops did not measure
+    with pytest.raises(ModelError, match="no finite input"):
+        inverse_after_forward_error_percent(s3, [float("nan")])

@@ -19,17 +19,20 @@ def _fit(dynamic: bool, preisach: bool) -> dict:
     fit = {"nrmse": 0.21, "vaf_percent": 95.5, "loops_nrmse": 0.05}
     if preisach:
         fit["everett_error_percent"] = {f"loop{i}": 1.0 + 0.1 * i for i in range(1, 5)}
+        fit.update(s3_inverse_error_swap_percent=0.8, s3_inverse_error_exact_percent=1e-12)
     if dynamic:
         fit.update(p_dc_gain=0.98, inverse_weighted_error=0.01, oe_converged=True, oe_iterations=7)
     return fit
 
 
-def _payload(rng: np.random.Generator | None = None, dt: float = 0.01) -> dict:
+def _payload(rng: np.random.Generator | None = None, dt: float = 0.01, s3_inverse: str = "swap") -> dict:
     rng = rng or np.random.default_rng(0)
     models = {}
     for name in ("S1", "S2", "S3", "D1", "D2", "D3"):
         k = int(name[1])
         static = {"type": ["linear", "polynomial", "preisach"][k - 1], "coef": rng.normal(size=5).tolist()}
+        if k == 3:
+            static["inverse_method"] = s3_inverse
         entry = {"name": name, "static": static, "lti": None, "inverse": None,
                  "fit": _fit(name[0] == "D", k == 3)}
         if name[0] == "D":
@@ -84,6 +87,10 @@ def _broken(mutate) -> dict:
         (lambda p: p.update(input_range={"u_min_kpa": 5.0, "u_max_kpa": -5.0}), "must be below"),
         (lambda p: p["models"].update(S1=p["models"]["S2"]), "holds model 'S2'"),
         (lambda p: p["models"]["S3"].update(static={"g": 1.0}), "no 'type'"),
+        (lambda p: p["models"]["S3"]["static"].pop("inverse_method"), "inverse_method must be one of"),
+        (lambda p: p["models"]["D3"]["static"].update(inverse_method="newton"), "got 'newton'"),
+        (lambda p: p["models"]["S3"]["static"].update(inverse_method="exact"), "inverted differently"),
+        (lambda p: p["models"]["D3"]["fit"].update(s3_inverse_error_swap_percent=-1.0), "greater than or equal"),
         (lambda p: p.update(schema_version=99), "schema_version"),
     ],
 )
@@ -93,6 +100,18 @@ def test_invalid_content_raises_schema_error_naming_the_problem(mutate, needle):
         ModelFile.from_json(text, source="m.json")
     assert needle in str(info.value)
     assert str(info.value).startswith("m.json: invalid model file")
+
+
+@pytest.mark.parametrize("method", ["swap", "exact"])
+def test_the_s3_inverse_and_its_errors_round_trip(tmp_path, method):
+    mf = ModelFile.model_validate(_payload(s3_inverse=method))
+    back = read_model_file(write_model_file(mf, tmp_path / "model.json"))
+    assert back.s3_inverse == method
+    assert [back.models[n].s3_inverse for n in ("S1", "S2", "S3", "D1", "D2", "D3")] == [None, None, method,
+                                                                                         None, None, method]
+    assert back.models["D3"].fit.s3_inverse_error_swap_percent == 0.8
+    assert back.models["S3"].fit.s3_inverse_error_exact_percent == 1e-12
+    assert back.models["D1"].fit.s3_inverse_error_swap_percent is None
 
 
 def test_write_then_read_gives_the_same_file_and_leaves_no_temporaries(tmp_path):

@@ -76,7 +76,7 @@ def test_the_prompt_description_says_type_unit_and_range():
 
 
 def test_the_shipped_protocols_declare_age_sex_handedness_forearm_and_notes():
-    for name in ("demo", "study1_model_comparison", "study2_assistance"):
+    for name in ("demo", "study1_model_comparison", "study1_large_pouch", "study2_assistance"):
         fields = load_protocol(f"protocols/{name}.yaml").protocol.participant_info
         assert [f.name for f in fields] == ["age", "sex", "handedness", "forearm_length_cm", "notes"]
 

@@ -118,6 +118,17 @@ def test_study2_protocol_matches_section_v_a():
     assert reaching.condition_order.first == ["none"]
 
 
+def test_the_replication_protocols_run_the_papers_s3_inverse():
+    """Section III-C: the swapped Everett surface; a protocol that does not say gets the exact inverse."""
+    for name in ("study1_model_comparison", "study2_assistance"):
+        assert load_protocol(PROTOCOLS / f"{name}.yaml").protocol.controller.s3_inverse == "swap"
+    assert load_protocol(PROTOCOLS / "demo.yaml").protocol.controller.s3_inverse == "exact"
+    assert parse_protocol_text(MINIMAL).controller.s3_inverse == "exact"
+    text = MINIMAL.replace("blocks:", "controller: {s3_inverse: Swap}\nblocks:")
+    (issue,) = issues_of(parse_protocol_text, text)
+    assert issue.path == "controller.s3_inverse" and issue.message == "unknown value 'Swap'; valid: swap, exact (did you mean 'swap'?)"
+
+
 def test_demo_protocol_has_every_block_kind_and_emg():
     protocol = load_protocol(PROTOCOLS / "demo.yaml").protocol
     assert {b.kind for b in protocol.blocks} == set(BLOCK_KINDS)

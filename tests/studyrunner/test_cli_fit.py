@@ -92,6 +92,50 @@ def test_fit_writes_model_file_and_prints_the_table(good_trial, tmp_path, capsys
     assert f"{model_file.models['D3'].fit.nrmse:.4f}" in d3
 
 
+def _table_row(out: str, model: str) -> dict[str, str]:
+    lines = out.splitlines()
+    header = lines[0].split()
+    row = next(line for line in lines if line.split()[:1] == [model])
+    n = header.index("p_poles")  # the columns before it hold no spaces
+    return dict(zip(header[:n], row.split()[:n], strict=True))
+
+
+@pytest.mark.parametrize("method", ["swap", "exact", None])
+def test_fit_takes_the_s3_inverse_and_shows_both_inverse_errors(good_trial, tmp_path, capsys, method):
+    out = tmp_path / "model.json"
+    assert main(["fit", str(good_trial), "--out", str(out), *(["--s3-inverse", method] if method else [])]) == 0
+    printed = capsys.readouterr().out
+    chosen = method or "exact"  # the default is the protocol's default
+    model_file = read_model_file(out)
+    assert model_file.s3_inverse == chosen
+    assert model_file.models["S3"].static["inverse_method"] == model_file.models["D3"].static["inverse_method"]
+    for model in ("S3", "D3"):
+        row, fit = _table_row(printed, model), model_file.models[model].fit
+        assert row["s3_inverse"] == chosen
+        assert row["s3_inverse_error_swap_percent"] == f"{fit.s3_inverse_error_swap_percent:.2f}"
+        assert row["s3_inverse_error_exact_percent"] == f"{fit.s3_inverse_error_exact_percent:.2f}"
+    assert fit.s3_inverse_error_exact_percent < 1e-6 < fit.s3_inverse_error_swap_percent
+    row = _table_row(printed, "D1")
+    assert (row["s3_inverse"], row["s3_inverse_error_swap_percent"]) == ("-", "-")
+
+
+def test_the_s3_inverse_choices_are_the_protocols():
+    from data_schema.protocol import DEFAULT_S3_INVERSE, S3_INVERSE_METHODS
+    from studyrunner.cli import fit
+
+    assert fit.S3_INVERSE_CHOICES == S3_INVERSE_METHODS
+    assert fit.DEFAULT_S3_INVERSE == DEFAULT_S3_INVERSE
+
+
+def test_fit_refuses_an_unknown_s3_inverse(good_trial, tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["fit", str(good_trial), "--out", str(tmp_path / "m.json"), "--s3-inverse", "newton"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert "--s3-inverse: invalid choice: 'newton'" in err and "swap" in err and "exact" in err
+    assert not (tmp_path / "m.json").exists()
+
+
 @pytest.mark.parametrize(
     ("kwargs", "needle"),
     [

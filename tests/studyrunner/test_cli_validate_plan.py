@@ -105,6 +105,19 @@ def test_plan_json_document(capsys):
     assert document["total_duration_s"] == pytest.approx(total)
 
 
+@pytest.mark.parametrize(("name", "method", "words"), [
+    ("study2_assistance", "swap", "the paper's swapped Everett surface"),
+    ("study1_model_comparison", "swap", "the paper's swapped Everett surface"),
+    ("demo", "exact", "numerical inverse of the forward Everett map"),
+])
+def test_plan_shows_the_s3_inverse_method(capsys, name, method, words):
+    path = ROOT / "protocols" / f"{name}.yaml"
+    assert main(["plan", str(path), "--participant", "P01"]) == 0
+    assert f"\nS3 inverse {method} ({words}, Section III-C)\n" in capsys.readouterr().out
+    assert main(["plan", str(path), "--participant", "P01", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["s3_inverse"] == method
+
+
 def test_plan_of_a_bad_protocol_reports_located_issues(capsys):
     bad = MALFORMED[-1]
     assert main(["plan", str(bad), "--participant", "P01"]) == 2
