@@ -150,7 +150,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="golden_tables_") as tmp:
         data_dir = build_golden_dataset(Path(tmp) / "data")
         out = Path(tmp) / "results"
-        figures = run_golden_analysis(data_dir, out)
+        # in this process: the figures' signatures are recorded where they are saved
+        figures = run_golden_analysis(data_dir, out, jobs=1)
         if GOLDEN.exists():
             shutil.rmtree(GOLDEN)
         shutil.copytree(out / "tables", GOLDEN / "tables")

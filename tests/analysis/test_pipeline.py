@@ -1,6 +1,8 @@
 """End to end: a small fixture study (both studies, a few participants) through ``analyze`` and the CLI."""
 from __future__ import annotations
 
+import json
+
 import pandas as pd
 import pytest
 from fixtures import STUDY2_TORQUE, build_study1, build_study2, rewrite_json
@@ -9,6 +11,7 @@ from analysis.columns import STUDY1_COLUMNS, STUDY2_CONTRAST_COLUMNS, STUDY2_MOD
 from analysis.metrics import TABLE_COLUMNS
 from analysis.pipeline import analyze
 from analysis.published import REPLICATION_COLUMNS, load_published
+from analysis.sessions import load_sessions
 from studyrunner.cli.main import main
 
 TABLES = ("trial_metrics.csv", "condition_summary.csv", "study1_paired_tests.csv", "study2_models.csv",
@@ -222,16 +225,43 @@ def test_analyze_keeps_a_folder_it_did_not_make_unless_forced_then_owns_it(data_
     assert main(["analyze", str(data_dir), "--out", str(out)]) == 0  # now marked as analyze's own: re-run clears it
 
 
-def test_include_partial_analyses_the_complete_trials_of_a_session_that_stopped_early(data_dir, result,
-                                                                                     tmp_path):
-    partial = analyze(data_dir, tmp_path / "partial", include_partial=True, jobs=1)
-    by_default = result.metrics
-    assert "04" not in set(by_default["participant"].astype(str).str[-2:])
-    added = partial.metrics.loc[partial.metrics["participant"].astype(str).str.endswith("04")]
-    assert len(added) == 8 + 6 + 6  # its complete trials: 8 deg/s, 80 deg/s and reaching
-    assert [s.partial for s in partial.sessions].count(True) == 1
+def _partial_study(tmp_path):
+    root = tmp_path / "data"
+    folders = build_study2(root, participants=("01", "02", "03"), speeds_dps=(8.0,), trials_per_condition=1,
+                           calibration_s=4.0, tracking_s=3.0, reaching_hold_s=0.5)
+    rewrite_json(folders[2] / "session.json", status="aborted")  # participant 03 stopped early
+    trial = next((folders[2] / "trials").glob("*_reaching_dynamic"))
+    manifest = json.loads((folders[2] / "session.json").read_text())
+    for record in manifest["trials"]:  # and its last trial never finished
+        if trial.name.startswith(f"{record['index']:03d}_"):
+            record["status"] = "aborted"
+    rewrite_json(folders[2] / "session.json", trials=manifest["trials"])
+    return root
+
+
+def test_a_partial_session_loads_only_on_request_and_only_its_complete_trials(tmp_path):
+    root = _partial_study(tmp_path)
+    sessions, excluded = load_sessions(root)
+    assert len(sessions) == 2
+    assert any("session status is 'aborted'" in e.reason and "--include-partial" in e.reason for e in excluded)
+    sessions, excluded = load_sessions(root, include_partial=True)
+    assert [s.partial for s in sessions] == [False, False, True]
+    assert len(sessions[2].trials) == len(sessions[0].trials) - 1
+    reasons = [e.reason for e in excluded]
+    assert any(r.startswith("partial: session status 'aborted'") for r in reasons)
+    assert any(r.startswith("trial status 'aborted'") for r in reasons)
+
+
+@pytest.mark.slow
+def test_include_partial_analyses_the_complete_trials_of_a_session_that_stopped_early(tmp_path):
+    root = _partial_study(tmp_path)
+    partial = analyze(root, tmp_path / "partial", include_partial=True)
+    added = partial.metrics.loc[partial.metrics["participant"].astype(str).str.endswith("03")]
+    assert len(added) == 4 + 2  # its complete trials: four conditions at 8 deg/s, two of three reaching
+    assert [s.partial for s in partial.sessions] == [False, False, True]
     report = partial.report.read_text()
-    assert "partial: session status 'aborted'" in report  # listed either way
+    assert "partial: session status 'aborted'" in report  # included, and listed
+    assert "(partial: aborted)" in report
     assert "session status is 'aborted'" not in report
 
 
