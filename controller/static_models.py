@@ -3,12 +3,16 @@
 :data:`STATIC_MAPS` lists the three map types a model file may hold (the
 ``"type"`` of each map's ``to_dict``); :func:`static_map_from_dict` reads any of
 them back. :func:`fit_static_maps` fits all three on one set of calibration
-loops. Kept apart from :mod:`controller.static_maps` (the base class, S1 and
-S2) and :mod:`controller.preisach` (S3), which both stand on their own.
+loops (the last few fits remembered by the loops' content, so identifying the same
+recording again skips the splines' GCV); :func:`loop_smoothing` gives the smoothing
+parameters that fit chose, for the joint refinement's refits (:mod:`controller.refine`).
+Kept apart from :mod:`controller.static_maps` (the base class, S1 and S2) and
+:mod:`controller.preisach` (S3), which both stand on their own.
 """
 from __future__ import annotations
 
 import hashlib
+import threading
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -28,9 +32,11 @@ from .static_maps import (
 
 __all__ = ["STATIC_MAPS", "static_map_from_dict", "fit_static_maps", "fit_static_map", "loop_smoothing"]
 
-_SMOOTHING_MEMORY = 8
-"""How many loop sets' smoothing parameters :func:`fit_static_maps` remembers for :func:`loop_smoothing`."""
+_MEMORY = 8
+"""How many loop sets :func:`fit_static_maps` remembers (their maps, and their smoothing for :func:`loop_smoothing`)."""
 _smoothing_memo: OrderedDict[str, list[tuple[float, float]]] = OrderedDict()
+_maps_memo: OrderedDict[str, dict[str, StaticMap]] = OrderedDict()
+_memo_lock = threading.Lock()  # identification may run off the main thread
 
 STATIC_MAPS: dict[str, type[StaticMap]] = {
     LinearSpringMap.name: LinearSpringMap,  # S1
@@ -60,12 +66,26 @@ def _digest(loops: Sequence[tuple[Any, Any]]) -> str:
     return h.hexdigest()
 
 
+def _keep(memo: OrderedDict[str, Any], key: str, value: Any) -> None:
+    with _memo_lock:
+        memo[key] = value
+        memo.move_to_end(key)
+        while len(memo) > _MEMORY:
+            memo.popitem(last=False)
+
+
+def _recall(memo: OrderedDict[str, Any], key: str | None) -> Any:
+    if key is None:
+        return None
+    with _memo_lock:
+        found = memo.get(key)
+        if found is not None:
+            memo.move_to_end(key)
+        return found
+
+
 def _remember(loops: Sequence[tuple[Any, Any]], branches: Sequence[Any]) -> None:
-    key = _digest(loops)
-    _smoothing_memo[key] = [b.smoothing for b in branches]
-    _smoothing_memo.move_to_end(key)
-    while len(_smoothing_memo) > _SMOOTHING_MEMORY:
-        _smoothing_memo.popitem(last=False)
+    _keep(_smoothing_memo, _digest(loops), [b.smoothing for b in branches])
 
 
 def loop_smoothing(loops: Sequence[tuple[Any, Any]]) -> list[tuple[float, float]]:
@@ -76,7 +96,7 @@ def loop_smoothing(loops: Sequence[tuple[Any, Any]]) -> list[tuple[float, float]
     refinement can refit the map on the deconvolved loops without tuning the splines again);
     computed when not remembered.
     """
-    found = _smoothing_memo.get(_digest(loops))
+    found = _recall(_smoothing_memo, _digest(loops) if _is_pairs(loops) else None)
     if found is not None:
         return list(found)
     branches = preprocess_loops(loops)
@@ -114,15 +134,36 @@ def fit_static_maps(loops: Sequence[tuple[Any, Any]]) -> dict[str, StaticMap]:
     ``loops``: ``[(u_kpa, theta_deg), ...]``, loop1 (major) first, each one full
     cycle. The loops are pre-processed once (:func:`controller.calibration_loops.preprocess_loops`);
     S1 and S2 are fitted on the major loop's processed branches, S3 on all loops.
-    Returns ``{"S1": ..., "S2": ..., "S3": ...}``.
+    Returns ``{"S1": ..., "S2": ..., "S3": ...}``, each with a fresh memory. The fit is a pure
+    function of the loops and costs most of a second (the splines' GCV), so the last
+    :data:`_MEMORY` fits are remembered by the loops' content and a repeated call returns
+    exact copies (``StaticMap.copy``) of the remembered maps.
     """
+    key = _digest(loops) if _is_pairs(loops) else None
+    known = _recall(_maps_memo, key)
+    if known is not None:
+        return {name: static.copy() for name, static in known.items()}
     branches = preprocess_loops(loops)
-    _remember(loops, branches)
     major = branches[0]
     u = np.r_[major.u_kpa, major.u_kpa]
     theta = np.r_[major.theta_loading_deg, major.theta_unloading_deg]
-    return {
+    maps = {
         "S1": fit_linear_spring(u, theta, segment=major.name),
         "S2": fit_polynomial(u, theta, segment=major.name),
         "S3": preisach_from_branches(branches),
     }
+    if key is not None:
+        _keep(_smoothing_memo, key, [b.smoothing for b in branches])
+        _keep(_maps_memo, key, {name: static.copy() for name, static in maps.items()})
+    return maps
+
+
+def _is_pairs(loops: Any) -> bool:
+    """Loops that :func:`_digest` can key (validation itself is left to the loop processing)."""
+    if isinstance(loops, (str, bytes)) or not isinstance(loops, Sequence):
+        return False
+    try:
+        return all(np.asarray(u, dtype=float).ndim == 1 and np.asarray(y, dtype=float).ndim == 1
+                   for u, y in loops)
+    except (TypeError, ValueError):
+        return False

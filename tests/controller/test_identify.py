@@ -306,11 +306,13 @@ def test_s3_inverse_is_the_chosen_one_and_changes_no_fitted_parameter(result, sw
         for key, value in exact_fit.items():  # the same fit, up to floating-point reordering
             expected = pytest.approx(value, rel=1e-9) if isinstance(value, float) else value
             assert swap_fit[key] == expected, key
-    for part in ("plant", "inverse"):
+    # F(z)'s fit starts from a least-squares solve whose last bits vary with the BLAS threads, and
+    # its optimiser carries that to ~1e-8: the same fit, within 1e-6
+    for part, rtol in (("plant", 1e-9), ("inverse", 1e-6)):
         np.testing.assert_allclose(getattr(swap_result.models["D3"], part).num,
-                                   getattr(result.models["D3"], part).num, rtol=1e-9)
+                                   getattr(result.models["D3"], part).num, rtol=rtol)
         np.testing.assert_allclose(getattr(swap_result.models["D3"], part).den,
-                                   getattr(result.models["D3"], part).den, rtol=1e-9)
+                                   getattr(result.models["D3"], part).den, rtol=rtol)
     for name in ("S1", "S2", "D1", "D2"):
         assert not isinstance(swap_result.models[name].static, PreisachMap)
         assert "s3_inverse_error_swap_percent" not in swap_result.models[name].fit

@@ -14,6 +14,14 @@ EMG's envelope, which over a 0.1 s block is the activation interpolated between 
 history points instead of the mean of the one 10 ms chunk a tick covered (signal energy per
 trial within 0.3 %, 3 % in one 2 s trial), and (2) the EMG times, by microseconds, because the
 counter-to-clock map sees a tenth of the arrivals.
+
+Regenerated a second time, on purpose, for issue 12: identification refines S3/D3's static map and
+P(z) together (``controller.refine``) and keeps P(z)'s zero inside radius 0.99, so the identified
+models change, and with them every stream from the first trial that uses a model on: the
+pressure-range, calibration and MVC streams are unchanged (the runner's NaN filter columns
+included); the feedforward S3/D3 trials and every later trial moved, the no-control ones too
+(the simulated person carries its adaptation and its noise streams from trial to trial, and the
+reaching trials' lengths follow the person's movements).
 """
 from __future__ import annotations
 
