@@ -160,7 +160,9 @@ def _verdict(replication: pd.DataFrame) -> list[str]:
             line += f" ({len(rows) - len(judged)} without an estimate here)"
         if not missed.empty:
             line += "; not reproduced: " + ", ".join(
-                f"{r.metric} {r.trajectory} {r.condition}" + (f" vs {r.reference}" if r.reference else "")
+                f"{r.metric} {r.trajectory} " + (f"{r.condition}" + (f" vs {r.reference}" if r.reference else "")
+                                                 if isinstance(r.condition, str) and r.condition
+                                                 else r.quantity.replace("_", " "))
                 for r in missed.itertuples())
         lines.append(f"- {_cell(line)}.")
     return lines

@@ -171,10 +171,13 @@ def test_the_verdict_names_the_findings_not_reproduced(tmp_path, sessions):
             "this_p": 0.01, "n_participants": 8, "agrees": "no", "source": "Section V-B"}
     replication = pd.DataFrame([{**base, "trajectory": "triangle_80dps", "reproduced": "no"},
                                 {**base, "trajectory": "triangle_8dps", "reproduced": "yes"},
-                                {**base, "trajectory": "reaching", "reproduced": ""}])
+                                {**base, "trajectory": "reaching", "reproduced": ""},
+                                {**base, "trajectory": "triangle_40dps", "condition": "", "reference": "",
+                                 "quantity": "slope_per_trial", "reproduced": "no"}])
     rows = _section(_report(tmp_path, sessions, replication=replication), "Replication of the published results")
-    assert rows[1] == ("- **study2: 1 of 2 published findings reproduced** (1 without an estimate here); "
-                       "not reproduced: torque_mean_abs_nm triangle_80dps static vs none.")
+    assert rows[1] == ("- **study2: 1 of 3 published findings reproduced** (1 without an estimate here); "
+                       "not reproduced: torque_mean_abs_nm triangle_80dps static vs none, "
+                       "torque_mean_abs_nm triangle_40dps slope per trial.")
 
 
 def test_the_same_inputs_give_the_same_bytes(tmp_path, sessions):
