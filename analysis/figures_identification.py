@@ -278,19 +278,11 @@ def fig4b_chirp_transfer(sessions: list[SessionData], out_dir: Path, study: str,
             ax.plot(fitted["frequency_hz"], fitted[column], "-", lw=1.4, color=color,
                     label=f"{label}: fitted P(z) {IDENTIFIED_MODEL}")
         ax_coh.plot(measured["frequency_hz"], measured["coherence"], "-", lw=1.0, color=color, label=label)
-    ax_gain.set_xscale("log")
-    ax_gain.set_ylabel("magnitude (dB)")
-    ax_phase.set_ylabel("phase (deg)")
     ax_coh.set_ylabel("coherence")
     ax_coh.set_ylim(0.0, 1.05)
-    ax_coh.set_xlabel("frequency (Hz)")
-    for ax in (ax_gain, ax_phase, ax_coh):
-        ax.grid(True, which="both", lw=0.3, color="0.85")
-    ax_gain.legend(fontsize="x-small", frameon=False)
     title = f"chirp transfer function v -> theta and fitted P(z), participant {participant}"
-    fig.suptitle(figure_title("chirp_transfer_function", title), fontsize=10)
-    stem = study_stem(study, "chirp_transfer_function", f"sub-{participant}")
-    return base.save_figure(fig, data, out_dir, stem)
+    return _finish_bode(fig, (ax_gain, ax_phase, ax_coh), data, out_dir, study, "chirp_transfer_function",
+                        participant, title)
 
 
 def _fig4c_data(sessions: list[SessionData]) -> pd.DataFrame:
@@ -337,14 +329,20 @@ def fig4c_inverse_filter(sessions: list[SessionData], out_dir: Path, study: str)
             sel = part.loc[part["curve"] == curve]
             for ax, column in ((ax_gain, "gain_db"), (ax_phase, "phase_deg")):
                 ax.plot(sel["frequency_hz"], sel[column], style, lw=width, color=color, label=f"{label}: {curve}")
+    title = f"inverse filter F(z)P(z) against M(z), model {IDENTIFIED_MODEL}, participant {participant}"
+    return _finish_bode(fig, (ax_gain, ax_phase), data, out_dir, study, "inverse_filter_bode", participant, title)
+
+
+def _finish_bode(fig, axes, data: pd.DataFrame, out_dir: Path, study: str, content: str, participant: str,
+                 title: str) -> list[Path]:
+    """Labels, grids and legend of a magnitude/phase[/...] figure on shared log-frequency axes, then save it."""
+    ax_gain, ax_phase = axes[0], axes[1]
     ax_gain.set_xscale("log")
     ax_gain.set_ylabel("magnitude (dB)")
     ax_phase.set_ylabel("phase (deg)")
-    ax_phase.set_xlabel("frequency (Hz)")
-    for ax in (ax_gain, ax_phase):
+    axes[-1].set_xlabel("frequency (Hz)")
+    for ax in axes:
         ax.grid(True, which="both", lw=0.3, color="0.85")
     ax_gain.legend(fontsize="x-small", frameon=False)
-    title = f"inverse filter F(z)P(z) against M(z), model {IDENTIFIED_MODEL}, participant {participant}"
-    fig.suptitle(figure_title("inverse_filter_bode", title), fontsize=10)
-    stem = study_stem(study, "inverse_filter_bode", f"sub-{participant}")
-    return base.save_figure(fig, data, out_dir, stem)
+    fig.suptitle(figure_title(content, title), fontsize=10)
+    return base.save_figure(fig, data, out_dir, study_stem(study, content, f"sub-{participant}"))

@@ -169,12 +169,16 @@ def test_chirp_recording_is_the_static_maps_output_on_the_chirp(two_pouches):
     assert recording.band_hz == (0.1, 10.0)
 
 
-def test_fig4b_puts_each_pouchs_empirical_response_beside_its_fitted_plant(two_pouches, tmp_path):
-    group = participant_sessions(two_pouches, STUDY1)[0]
-    paths = fig4b_chirp_transfer(group, tmp_path, STUDY1)
-    stem = f"{STUDY1}_chirp_transfer_function_sub-01"
+def _drawn(draw, content: str, two_pouches, tmp_path) -> tuple[str, pd.DataFrame]:
+    """Participant 01's figure by ``draw``: its stem (the three files checked) and its CSV."""
+    paths = draw(participant_sessions(two_pouches, STUDY1)[0], tmp_path, STUDY1)
+    stem = f"{STUDY1}_{content}_sub-01"
     assert [p.name for p in paths] == [f"{stem}.csv", f"{stem}.png", f"{stem}.pdf"]
-    data = pd.read_csv(paths[0])
+    return stem, pd.read_csv(paths[0])
+
+
+def test_fig4b_puts_each_pouchs_empirical_response_beside_its_fitted_plant(two_pouches, tmp_path):
+    stem, data = _drawn(fig4b_chirp_transfer, "chirp_transfer_function", two_pouches, tmp_path)
     assert set(data["label"]) == {"small pouch", "large pouch"}
     assert set(data["curve"]) == {"empirical", "P(z) D3"}
     for label, plant, other in (("small pouch", SMALL, LARGE), ("large pouch", LARGE, SMALL)):
@@ -197,11 +201,7 @@ def test_fig4b_puts_each_pouchs_empirical_response_beside_its_fitted_plant(two_p
 
 
 def test_fig4c_draws_f_times_p_against_the_reference_model(two_pouches, tmp_path):
-    group = participant_sessions(two_pouches, STUDY1)[0]
-    paths = fig4c_inverse_filter(group, tmp_path, STUDY1)
-    stem = f"{STUDY1}_inverse_filter_bode_sub-01"
-    assert [p.name for p in paths] == [f"{stem}.csv", f"{stem}.png", f"{stem}.pdf"]
-    data = pd.read_csv(paths[0])
+    stem, data = _drawn(fig4c_inverse_filter, "inverse_filter_bode", two_pouches, tmp_path)
     reference = butterworth_m(DT)
     for label, plant in (("small pouch", SMALL), ("large pouch", LARGE)):
         mine = data.loc[data["label"] == label]
