@@ -10,7 +10,10 @@ runner writes them in ``trial.json``, and returns an
 2. for each static map the recorded input is run through the map (memory
    carried from the start of the first loop to the end of the chirp) and
    P(z) of Eq. 15 is fitted by output error on the chirp (Eq. 13), giving
-   D1-D3 (each static map with its own P);
+   D1-D3 (each static map with its own P); for S3/D3 that two-step estimate is
+   refined (:func:`controller.refine.refine_hammerstein`): P(z) fitted on the chirp with
+   the static part left free, the Everett map refitted on the loops with P's dynamics
+   taken out; S3 and D3 then share that map;
 3. F(z) of Eq. 16-18 is fitted to each P(z).
 
 Gain split. The static maps are fitted on quasi-static loops and carry the
@@ -62,7 +65,7 @@ from .hammerstein import HammersteinModel, models_to_file
 from .inverse import fit_inverse
 from .lti import DiscreteTF
 from .preisach import PreisachMap, inverse_after_forward_error_percent
-from .refine import MAX_ITERATIONS, PlantFit, refine_hammerstein
+from .refine import PlantFit, refine_hammerstein
 from .stability import StabilityReport, law_stability
 from .static_maps import StaticMap
 from .static_models import fit_static_map, fit_static_maps, loop_smoothing
@@ -428,20 +431,20 @@ def _fit_pair(k: int, static: StaticMap, cut: _Cut) -> _Pair:
     """S_k = the static map alone; D_k = its copy with P(z) and F(z) fitted after it (module docstring).
 
     The paper's two-step estimate (``static`` from the loops, then P on the chirp) is refined
-    jointly over the whole recording for S3/D3 (:func:`controller.refine.refine_hammerstein`;
-    S3 and D3 share the refined map). S1 and S2 are not refined: a line or polynomial through
-    both branches of the loops barely moves when P's lag is taken out of them, and each refit
-    costs a pass of the loop processing.
+    for S3/D3 (:func:`controller.refine.refine_hammerstein`: P from the chirp with the static
+    part left free, the map refitted after it; S3 and D3 share the refined map). S1 and S2 are
+    not refined: their P is the one that goes with their map (a line or polynomial has no
+    hysteresis, so its P takes up the loops' width, which the paper's comparison of S1-D3 shows).
     """
     first = cut.first
     spans = [(s.i0 - first, s.i1 - first) for s in cut.loop_spans]
     chirp = (cut.chirp.i0 - first, cut.chirp.i1 - first)
-    iterations = MAX_ITERATIONS if k == 3 else 0
-    smoothing = loop_smoothing(cut.loops()) if iterations else None  # the first pass's, not tuned anew
+    joint = k == 3
+    smoothing = loop_smoothing(cut.loops()) if joint else None  # the first pass's, not tuned anew
     refined = refine_hammerstein(
         cut.u[first : cut.last], cut.y[first : cut.last], spans, chirp, cut.dt, static,
         lambda loops: fit_static_map(f"S{k}", loops, like=static, smoothing=smoothing),
-        max_iterations=iterations)
+        joint=joint)
     static, v_all = refined.static, refined.v
     loop_pred = [v_all[i0:i1] for i0, i1 in spans]
     vc = v_all[chirp[0] : chirp[1]]

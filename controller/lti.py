@@ -38,6 +38,7 @@ __all__ = [
     "unpack_stable_params",
     "levenberg_marquardt",
     "fit_to_dict",
+    "oe_fit_figures",
 ]
 
 _MIN_SAMPLES = 200
@@ -522,7 +523,7 @@ def _oe_start(
     return stable_params(free, a0)
 
 
-def _oe_fit(tf: DiscreteTF, u: np.ndarray, y: np.ndarray, n_params: int, n_iter: int, converged: bool) -> OEFit:
+def oe_fit_figures(tf: DiscreteTF, u: np.ndarray, y: np.ndarray, n_params: int, n_iter: int, converged: bool) -> OEFit:
     """Fit figures of the identified ``tf`` on the unscaled data (see :class:`OEFit`)."""
     error = y - _simulate_from_rest(tf.num, tf.den, u)
     centred = y - np.mean(y)
@@ -583,4 +584,4 @@ def fit_output_error(
     if not np.all(np.isfinite(result.x)) or not np.all(np.isfinite(result.fun)):
         raise IdentificationError("the output-error fit diverged (non-finite parameters)", segment=segment)
     b, a, _, _ = problem.unpack(result.x)
-    return _oe_fit(DiscreteTF(b * sy / su, a, dt_f), u, y, nb + na, n_iter, bool(result.status > 0))
+    return oe_fit_figures(DiscreteTF(b * sy / su, a, dt_f), u, y, nb + na, n_iter, bool(result.status > 0))

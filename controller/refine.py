@@ -2,35 +2,40 @@
 
 The paper identifies the model in two steps (Section III-B): the static map N
 from the four slow loops, then P(z) of Eq. 15 by output error on the chirp
-(Eq. 13) with the input mapped through N. The loops (0.05 Hz) are slow but
-not static: P's phase lag there (a few degrees for poles near 0.5-1 Hz) widens
-the measured loops, so N takes up part of P's dynamics as hysteresis and the
-chirp fit of P then compensates, which can move P's zero across the origin.
+(Eq. 13) with the input mapped through N. Both steps lean on the other's errors:
 
-:func:`refine_hammerstein` starts from that two-step estimate and alternates
+- the loops (0.05 Hz) are slow but not static: P's phase lag there (a few degrees
+  for poles near 0.5-1 Hz) widens the measured loops, so N takes up part of P's
+  dynamics as hysteresis;
+- the chirp's minor loops meet N where the loops did not measure it (a Preisach
+  surface is interpolated between the concentric loops' contours), and where N's
+  minor loops are not the plant's, P takes up the difference, which can move P's
+  zero across the origin or off by tens of degrees of phase.
 
-1. the loops' output with the dynamics removed, ``v = P^-1 theta``
+:func:`refine_hammerstein` starts from that two-step estimate and
+
+1. fits P(z) on the chirp with the static part left free
+   (:func:`controller.chirp_plant.fit_plant_rate_independent`: the chirp's loop is
+   the same at every frequency, P's effect is not), started from the two-step P;
+2. takes P's dynamics out of the loops, ``v = P^-1 theta``
    (:func:`deconvolve`: zero-phase low-pass at :data:`DECONVOLUTION_CUTOFF_HZ`,
-   then ``A(z) / B(z)`` with ``B`` minimum phase, from rest), and the static map
-   refitted on ``(u, v)`` by the paper's own loop procedure (same map type, so the
-   model keeps the structure of S1-S3);
-2. P(z) refitted by output error on the chirp after the new map, started from
-   the previous P (:func:`fit_plant`);
+   then ``A(z) / B(z)`` with ``B`` minimum phase, from rest), and refits the static
+   map on ``(u, v)`` by the paper's own loop procedure (same map type, so the model
+   keeps the structure of S1-S3).
 
-while the output error of the whole model over the whole recording
-(:func:`joint_nrmse`, P at rest at the first loop) falls, for at most
-:data:`MAX_ITERATIONS` steps or until P moves by less than
-:data:`CONVERGENCE_TOLERANCE` (relative, over 0.1 Hz to 0.8 Nyquist). The
-estimate is never worse than the two-step one by that criterion. Normalisation
-(the split of gain between N and P is not identifiable): P(1) = 1 at every
-step, the static map carries the gain (as :mod:`controller.identify` stores it).
+P is not fitted again after the new map: a P fitted after a map whose minor loops miss the
+plant's is what step 1 avoids. The refinement stands in for the two-step estimate when
+step 1's model explains the settled chirp at least as well as the two-step model does on
+the same samples (it must, having the freer static part: otherwise the chirp is not what
+the calibration plays, and the two-step estimate is kept). :func:`joint_nrmse` (the whole
+model over the whole recording, P at rest at the first loop) is reported before and after.
+Normalisation (the split of gain between N and P is not identifiable): P(1) = 1, the static
+map carries the gain (as :mod:`controller.identify` stores it).
 """
 from __future__ import annotations
 
 __all__ = [
-    "CONVERGENCE_TOLERANCE",
     "DECONVOLUTION_CUTOFF_HZ",
-    "MAX_ITERATIONS",
     "MAX_ZERO_RADIUS",
     "PlantFit",
     "Refinement",
@@ -40,22 +45,20 @@ __all__ = [
     "refine_hammerstein",
 ]
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
 
+from .chirp_plant import ChirpPlant, fit_plant_rate_independent
 from .errors import IdentificationError
-from .lti import DiscreteTF, OEFit, fit_output_error
+from .lti import DiscreteTF, OEFit, fit_output_error, oe_fit_figures
 from .static_maps import StaticMap
 
-MAX_ITERATIONS = 2
-"""Most refinement steps (each one static-map fit and one P fit); the first does most of the work."""
 MAX_ZERO_RADIUS = 0.99
 """P's zero is kept within this radius: minimum phase, and never cancelling a pole near z = 1."""
-CONVERGENCE_TOLERANCE = 1e-3
-"""Stop when P's frequency response moves by less than this (relative) in one step."""
 DECONVOLUTION_CUTOFF_HZ = 2.0
 """Low-pass before ``P^-1`` on the loops (40 times the 0.05 Hz loop rate; keeps noise from being amplified)."""
 
@@ -73,19 +76,19 @@ class PlantFit:
 class Refinement:
     """Result of :func:`refine_hammerstein`.
 
-    ``v``: the refined map's output from the first loop to the chirp's end;
-    ``iterations``: refinement steps kept (0: the two-step estimate stood);
-    ``joint_nrmse_two_step`` / ``joint_nrmse``: :func:`joint_nrmse` before and after;
-    ``converged``: P settled within :data:`CONVERGENCE_TOLERANCE`.
+    ``v``: the map's output from the first loop to the chirp's end; ``joint``: the refinement
+    stands (False: the two-step estimate is returned); ``chirp``: step 1's fit (None when it
+    was not run or failed); ``joint_nrmse_two_step`` / ``joint_nrmse``: :func:`joint_nrmse`
+    of the two-step and of the returned model.
     """
 
     static: StaticMap
     fit: PlantFit
     v: np.ndarray
-    iterations: int
+    joint: bool
+    chirp: ChirpPlant | None
     joint_nrmse_two_step: float
     joint_nrmse: float
-    converged: bool
 
 
 def fit_plant(v: np.ndarray, y: np.ndarray, dt: float, init: DiscreteTF | None = None,
@@ -118,8 +121,12 @@ def fit_plant(v: np.ndarray, y: np.ndarray, dt: float, init: DiscreteTF | None =
 
 def _regular(fit: OEFit) -> bool:
     """A usable P: positive finite DC gain, poles off the parameterisation's rim (|p| < 1 - 1e-6)."""
-    gain = fit.tf.dc_gain() if sum(fit.tf.den) != 0.0 else float("nan")
-    poles = fit.tf.poles()
+    return _regular_tf(fit.tf)
+
+
+def _regular_tf(tf: DiscreteTF) -> bool:
+    gain = tf.dc_gain() if sum(tf.den) != 0.0 else float("nan")
+    poles = tf.poles()
     return bool(np.isfinite(gain) and gain > 0.0 and (poles.size == 0 or np.max(np.abs(poles)) < 1.0 - 1e-6))
 
 
@@ -151,12 +158,6 @@ def joint_nrmse(y: np.ndarray, v: np.ndarray, plant: DiscreteTF) -> float:
     return float(np.sqrt(np.mean((y - pred) ** 2)) / np.std(y))
 
 
-def _moved(a: DiscreteTF, b: DiscreteTF) -> float:
-    f = np.geomspace(0.1, 0.4 / a.dt, 64)
-    ha = a.freqresp(f)
-    return float(np.max(np.abs(b.freqresp(f) - ha) / np.abs(ha)))
-
-
 def refine_hammerstein(
     u: np.ndarray,
     y: np.ndarray,
@@ -166,9 +167,9 @@ def refine_hammerstein(
     static: StaticMap,
     refit: Callable[[list[tuple[np.ndarray, np.ndarray]]], StaticMap],
     *,
-    max_iterations: int = MAX_ITERATIONS,
+    joint: bool = True,
 ) -> Refinement:
-    """The two-step estimate (``static``, then P on the chirp) refined jointly (module docstring).
+    """The two-step estimate (``static``, then P on the chirp), refined when ``joint`` (module docstring).
 
     ``u``, ``y``: the recording from the first loop's start to the chirp's end; ``loop_spans``
     and ``chirp_span``: index spans ``(i0, i1)`` into them; ``refit`` fits the same kind of
@@ -179,34 +180,46 @@ def refine_hammerstein(
     y = np.asarray(y, dtype=float)
     c0, c1 = chirp_span
     loops_end = max(i1 for _, i1 in loop_spans)
-
-    def mapped(n: StaticMap) -> np.ndarray:
-        n.reset()
-        try:
-            return np.asarray(n.forward_array(u), dtype=float)
-        finally:
-            n.reset()
-
-    if c0 < loops_end:  # the loops do not come first: nothing to deconvolve from rest
-        max_iterations = 0
-    v = mapped(static)
+    v = _mapped(static, u)
     fit = fit_plant(v[c0:c1], y[c0:c1], dt, static_name=static.name)
-    cost = cost_two_step = joint_nrmse(y, v, fit.plant)
-    kept, converged = 0, False
-    for _ in range(max_iterations):
-        v_loops = deconvolve(y[:loops_end], fit.plant)
-        try:
-            candidate = refit([(u[i0:i1], v_loops[i0:i1]) for i0, i1 in loop_spans])
-            v_new = mapped(candidate)
-            fit_new = fit_plant(v_new[c0:c1], y[c0:c1], dt, init=fit.oe.tf, static_name=static.name)
-        except IdentificationError:
-            break  # the deconvolved loops do not make a map: keep the last good estimate
-        cost_new = joint_nrmse(y, v_new, fit_new.plant)
-        if not cost_new < cost:
-            break
-        moved = _moved(fit.plant, fit_new.plant)
-        static, fit, v, cost, kept = candidate, fit_new, v_new, cost_new, kept + 1
-        if moved < CONVERGENCE_TOLERANCE:
-            converged = True
-            break
-    return Refinement(static, fit, v, kept, cost_two_step, cost, converged)
+    cost = joint_nrmse(y, v, fit.plant)
+    two_step = Refinement(static, fit, v, False, None, cost, cost)
+    if not joint or c0 < loops_end:  # the loops do not come first: nothing to deconvolve from rest
+        return two_step
+    try:
+        chirp = fit_plant_rate_independent(u[c0:c1], y[c0:c1], dt, init=fit.oe.tf)
+        if not _regular_tf(chirp.plant) or not chirp.nrmse <= _settled_nrmse(fit, v[c0:c1], y[c0:c1], chirp.first):
+            return dataclasses.replace(two_step, chirp=chirp)
+        v_loops = deconvolve(y[:loops_end], chirp.plant)
+        candidate = refit([(u[i0:i1], v_loops[i0:i1]) for i0, i1 in loop_spans])
+    except IdentificationError:
+        return two_step  # no usable chirp fit, or the deconvolved loops make no map
+    v_new = _mapped(candidate, u)
+    plant_fit = _fixed_plant(chirp, v_new[c0:c1], y[c0:c1])
+    return Refinement(candidate, plant_fit, v_new, True, chirp, cost, joint_nrmse(y, v_new, chirp.plant))
+
+
+def _mapped(n: StaticMap, u: np.ndarray) -> np.ndarray:
+    """``n`` over ``u`` from its start state, which it is left in."""
+    n.reset()
+    try:
+        return np.asarray(n.forward_array(u), dtype=float)
+    finally:
+        n.reset()
+
+
+def _settled_nrmse(fit: PlantFit, v: np.ndarray, y: np.ndarray, first: int) -> float:
+    """The two-step model's chirp NRMSE on the samples step 1 fitted (from ``first`` on)."""
+    pred = v[0] + fit.plant.simulate(v - v[0])
+    err, centred = y[first:] - pred[first:], y[first:] - np.mean(y[first:])
+    return float(np.linalg.norm(err) / np.linalg.norm(centred))
+
+
+def _fixed_plant(chirp: ChirpPlant, v: np.ndarray, y: np.ndarray) -> PlantFit:
+    """Step 1's P after the refitted map: its fit figures on the chirp, and the DC gain that would
+    scale it onto the measured angle (least squares with an offset; a diagnostic, P keeps unit gain)."""
+    oe = oe_fit_figures(chirp.plant, v, y, 3, chirp.n_eval, chirp.converged)
+    response = v[0] + chirp.plant.simulate(v - v[0])
+    design = np.c_[np.ones(v.size), response - np.mean(response)]
+    gain = float(np.linalg.lstsq(design, y, rcond=None)[0][1])
+    return PlantFit(chirp.plant, gain, oe)

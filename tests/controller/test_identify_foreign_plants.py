@@ -8,8 +8,8 @@ References: the true P(z) (``scipy.signal.freqz``), and output-error fits that
 are given what identification never has: the true intermediate signal ``v``.
 
 A fast subset runs by default (seed 2, a play plant with 0.64 Hz poles, where the
-paper's two-step estimate misses P by 12 % / 15 deg); ``-m slow`` runs 24 plants,
-play and Bouc-Wen alternating.
+paper's two-step estimate misses P by 12 % / 15 deg; seed 5, a strong Bouc-Wen plant, where it
+misses by 67 % / 39 deg); ``-m slow`` runs 24 plants, play and Bouc-Wen alternating.
 """
 from __future__ import annotations
 
@@ -21,10 +21,10 @@ from foreign_plants import frequency_errors, random_plant
 
 from controller.identify import identify
 from controller.lti import DiscreteTF, fit_output_error
-from controller.refine import fit_plant, refine_hammerstein
+from controller.refine import refine_hammerstein
 from controller.static_models import fit_static_map, fit_static_maps
 
-FAST_SEEDS = (2,)
+FAST_SEEDS = (2, 5)
 SLOW_SEEDS = tuple(range(24))
 GAIN_TOL, PHASE_TOL_DEG = 0.05, 5.0  # D3's P(z) against the truth, 0.1-5 Hz
 ZERO_SIDE_MIN = 0.25  # a zero nearer the origin moves P's phase by under 5 deg up to 5 Hz
@@ -41,32 +41,14 @@ def _zero(tf: DiscreteTF) -> float:
     return -tf.num[1] / tf.num[0]
 
 
-def _structural_reference(plant, rec) -> tuple[float, float]:
-    """S3 built from the true intermediate loops, then P fitted on the measured chirp: how close
-    the paper's model structure itself can come to this plant (no P lag in the loops)."""
-    exc = rec.excitation
-    loops = [exc.segment_slice(f"loop{i}") for i in range(1, 5)]
-    chirp = exc.segment_slice("chirp")
-    static = fit_static_map("S3", [(rec.u_kpa[s], rec.v_deg[s]) for s in loops])
-    v = static.forward_array(rec.u_kpa[: chirp.stop])
-    fit = fit_plant(v[chirp], rec.theta_deg[chirp], plant.dt)
-    return frequency_errors(fit.plant.num, fit.plant.den, plant)
-
-
 def _check_d3(seeds) -> None:
-    excused = []
+    misses = []
     for seed in seeds:
-        plant, rec, result = _case(seed)
+        plant, _, result = _case(seed)
         gain, phase = frequency_errors(result.models["D3"].plant.num, result.models["D3"].plant.den, plant)
-        if gain <= GAIN_TOL and phase <= PHASE_TOL_DEG:
-            continue
-        # a miss is only excused where the S3 structure cannot hold the plant's hysteresis
-        ref_gain, ref_phase = _structural_reference(plant, rec)
-        assert ref_gain > GAIN_TOL / 2 or ref_phase > PHASE_TOL_DEG / 2, (
-            f"seed {seed}: D3 off by {100 * gain:.1f} % / {phase:.1f} deg, though S3 from the true "
-            f"intermediate loops gets {100 * ref_gain:.1f} % / {ref_phase:.1f} deg")
-        excused.append(seed)
-    assert len(excused) <= 0.1 * len(seeds), f"D3 misses 5 % / 5 deg on seeds {excused}"
+        if not (gain <= GAIN_TOL and phase <= PHASE_TOL_DEG):
+            misses.append(f"seed {seed} ({plant.kind}): {100 * gain:.1f} % / {phase:.1f} deg")
+    assert misses == [], f"D3 misses 5 % / 5 deg on {misses}"
 
 
 def _check_zeros(seeds) -> None:
@@ -99,22 +81,27 @@ def test_zeros_inside_the_unit_circle_and_d3_zero_on_the_right_side():
 
 
 def test_the_two_step_estimate_alone_misses_where_the_refinement_holds():
-    # seed 2 (0.64 Hz poles): the loops carry P's lag, so the two-step P is off; refined, it is not
-    plant = random_plant(2)
-    rec = plant.recording()
-    exc = rec.excitation
-    spans = [(exc.segment_slice(f"loop{i}").start, exc.segment_slice(f"loop{i}").stop) for i in range(1, 5)]
-    chirp = exc.segment_slice("chirp")
-    loops = [(rec.u_kpa[a:b], rec.theta_deg[a:b]) for a, b in spans]
-    static = fit_static_maps(loops)["S3"]
-    args = (rec.u_kpa, rec.theta_deg, spans, (chirp.start, chirp.stop), plant.dt, static,
-            lambda lp: fit_static_map("S3", lp))
-    two_step = refine_hammerstein(*args, max_iterations=0)
-    refined = refine_hammerstein(*args)
-    assert frequency_errors(two_step.fit.plant.num, two_step.fit.plant.den, plant)[1] > 10.0
-    gain, phase = frequency_errors(refined.fit.plant.num, refined.fit.plant.den, plant)
-    assert gain < GAIN_TOL and phase < PHASE_TOL_DEG
-    assert refined.iterations >= 1 and refined.joint_nrmse < two_step.joint_nrmse
+    # seed 2 (0.64 Hz poles): the loops carry P's lag, so the two-step P is off; refined, it is not.
+    # seed 5 (strong Bouc-Wen): the Preisach map's chirp loops are not the plant's, so the two-step
+    # P is off by tens of degrees, and so is any P fitted after a map of that class
+    for seed, two_step_phase_deg in ((2, 10.0), (5, 30.0)):
+        plant = random_plant(seed)
+        rec = plant.recording()
+        exc = rec.excitation
+        spans = [(exc.segment_slice(f"loop{i}").start, exc.segment_slice(f"loop{i}").stop) for i in range(1, 5)]
+        chirp = exc.segment_slice("chirp")
+        loops = [(rec.u_kpa[a:b], rec.theta_deg[a:b]) for a, b in spans]
+        static = fit_static_maps(loops)["S3"]
+        args = (rec.u_kpa, rec.theta_deg, spans, (chirp.start, chirp.stop), plant.dt, static,
+                lambda lp: fit_static_map("S3", lp))
+        two_step = refine_hammerstein(*args, joint=False)
+        refined = refine_hammerstein(*args)
+        assert not two_step.joint and two_step.chirp is None
+        assert frequency_errors(two_step.fit.plant.num, two_step.fit.plant.den, plant)[1] > two_step_phase_deg
+        gain, phase = frequency_errors(refined.fit.plant.num, refined.fit.plant.den, plant)
+        assert gain < GAIN_TOL and phase < PHASE_TOL_DEG, seed
+        assert refined.joint and refined.fit.plant is refined.chirp.plant
+        assert refined.fit.plant.dc_gain() == pytest.approx(1.0, abs=1e-12)
 
 
 def test_inverse_filters_of_the_refined_models_are_usable():

@@ -143,14 +143,14 @@ TAMPERINGS = {
     "D3 forward negated": (_scale_everett("forward", -1.0), r"model D3: forward: Everett surface at E\[1, 0\] = "
                                                             r"-[0-9.e+-]+ is negative"),
     "D3 forward x 1e6": (_scale_everett("forward", 1e6), r"model D3: the forward Preisach map predicts angles from "
-                                                         r"-24.357\d* to 5.284\d*e\+07 deg, outside the calibration's"),
+                                                         r"-24.36\d* to 5.28\d*e\+07 deg, outside the calibration's"),
     "D3 inverse x 1e6": (_scale_everett("inverse", 1e6), r"model D3: the inverse Preisach map commands from -45 to "
                                                          r"1.05e\+08 kPa, outside the calibration's -45 to 60 kPa"),
     "S3 not monotone in alpha": (_lower_one_node, r"model S3: forward: Everett surface at E\[60, 10\] = .* "
                                                   r"decreases in alpha"),
     "D3 not monotone in beta": (_raise_one_column, r"model D3: forward: Everett surface at E\[21, 20\] = .* "
                                                    r"increases in beta"),
-    "D3 angles far outside": (_shift_angles, r"model D3: the forward Preisach map predicts angles from 475.643 to 528.49 deg"),
+    "D3 angles far outside": (_shift_angles, r"model D3: the forward Preisach map predicts angles from 475.6\d* to 528.4\d* deg"),
 }
 
 

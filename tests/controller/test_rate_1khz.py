@@ -210,15 +210,13 @@ def test_identify_at_1ms_recovers_the_plant_behind_the_hysteresis(recording_1k):
     result = identify(exc.t_s, exc.u_kpa, y, exc.segments, dt_s=DT_1K)
     d3 = result.models["D3"]
     assert result.dt_s == DT_1K and d3.plant.dt == DT_1K and d3.inverse.dt == DT_1K
-    # the paper's two-step estimate: 1.5 %; the joint refinement of issue 12 (controller.refine)
-    # lowers the whole recording's error (NRMSE 0.166 -> 0.125) but moves these poles to 5.4 %:
-    # a known regression on this short (8 s loops) 1 ms calibration, see README "Not built yet"
-    np.testing.assert_allclose(s_plane(d3.plant), continuous_poles(), rtol=0.06)
-    # the hysteresis lags a little more than P alone: measured 1.9 % and 5.5 deg to 3 Hz (the
-    # same system at 10 ms: 1.7 %, and 10 deg against G(s))
+    # the paper's two-step estimate: 1.5 %; with P fitted on the chirp with the static part left
+    # free (controller.chirp_plant, issue 12) and the map refitted after it: measured 0.54 %
+    np.testing.assert_allclose(s_plane(d3.plant), continuous_poles(), rtol=0.015)
+    # measured 0.3 % and 0.6 deg to 3 Hz (the two-step estimate: 1.9 % and 5.5 deg)
     h, g = d3.plant.freqresp(BAND_HZ[BAND_HZ < 3.0]), analog_plant(BAND_HZ[BAND_HZ < 3.0])
-    np.testing.assert_allclose(np.abs(h), np.abs(g), rtol=0.05)
-    np.testing.assert_allclose(np.angle(h, deg=True), np.angle(g, deg=True), atol=7.0)
+    np.testing.assert_allclose(np.abs(h), np.abs(g), rtol=0.015)
+    np.testing.assert_allclose(np.angle(h, deg=True), np.angle(g, deg=True), atol=2.0)
     assert d3.fit["vaf_percent"] > 95.0
 
 

@@ -22,6 +22,11 @@ pressure-range, calibration and MVC streams are unchanged (the runner's NaN filt
 included); the feedforward S3/D3 trials and every later trial moved, the no-control ones too
 (the simulated person carries its adaptation and its noise streams from trial to trial, and the
 reaching trials' lengths follow the person's movements).
+
+Regenerated a third time, on purpose, for issue 12 again: D3's P(z) is now fitted on the chirp
+with the static part left free (``controller.chirp_plant``) and the map refitted after it, so the
+identified S3/D3 models change once more, and the same streams as above move for the same
+reasons (pressure range, calibration and MVC unchanged).
 """
 from __future__ import annotations
 
