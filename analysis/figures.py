@@ -1,7 +1,8 @@
 """Figure plumbing shared by the result figures (Figs. 2b, 5-8): saving, bars with marks, participants' points.
 
 Every figure is a ``<stem>.csv`` holding exactly the numbers drawn, plus
-``<stem>.png`` and ``<stem>.pdf``; stems and titles come from
+``<stem>.png`` and ``<stem>.pdf`` (the formats rendered are an option of the analysis,
+:func:`figure_formats`: the CSV is always written); stems and titles come from
 :mod:`analysis.figures_catalog`. Output is reproducible: fixed metadata
 (no dates; ``SOURCE_DATE_EPOCH`` pinned while saving), fixed sizes, margins
 and fonts, sorted rows. Figures are ``matplotlib.figure.Figure`` objects drawn
@@ -27,7 +28,9 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
@@ -38,11 +41,16 @@ from matplotlib.figure import Figure
 from controller import design_study as _design
 
 from .columns import trajectory_sort_key
+from .errors import AnalysisError
 from .figures_catalog import figure_title
 from .normalised import PARTICIPANT_KEYS, participant_changes, participant_means
 from .tables import significance_mark, write_csv
 
 __all__ = [
+    "FIGURE_FORMATS",
+    "check_figure_formats",
+    "figure_formats",
+    "drawn_as",
     "PNG_METADATA",
     "PDF_METADATA",
     "CONDITION_COLORS",
@@ -67,6 +75,9 @@ PDF_METADATA = {"Creator": "exosuit-studyrunner analysis", "Producer": "exosuit-
 PNG_OPTIONS = {"compress_level": 1}
 """zlib's fastest level: the same pixels, a few percent larger files, a third less encoding time."""
 DPI = 150
+FIGURE_FORMATS = ("png", "pdf")
+"""The formats a figure can be rendered in, in the order they are written (all by default)."""
+_FORMATS: ContextVar[tuple[str, ...]] = ContextVar("figure_formats", default=FIGURE_FORMATS)
 CONDITION_COLORS = {"none": "0.55", "static": "#1f77b4", "dynamic": "#d62728", "dynamic_nolpv": "#ff7f0e"}
 
 
@@ -90,17 +101,52 @@ def new_figure(width_in: float, height_in: float) -> Figure:
     return Figure(figsize=(width_in, height_in))
 
 
+def check_figure_formats(formats: Iterable[str]) -> tuple[str, ...]:
+    """``formats`` checked against :data:`FIGURE_FORMATS` and put in its order (empty: CSVs only)."""
+    if isinstance(formats, str):
+        raise AnalysisError(f"figure formats must be a list of names, got the string {formats!r}")
+    wanted = list(formats)
+    unknown = sorted(set(wanted) - set(FIGURE_FORMATS))
+    if unknown:
+        raise AnalysisError(f"unknown figure format(s) {', '.join(map(repr, unknown))}: choose from "
+                            f"{', '.join(FIGURE_FORMATS)}")
+    return tuple(f for f in FIGURE_FORMATS if f in wanted)
+
+
+@contextmanager
+def figure_formats(formats: Iterable[str]) -> Iterator[tuple[str, ...]]:
+    """While active, figures saved in this context are rendered in ``formats`` only (checked)."""
+    token = _FORMATS.set(check_figure_formats(formats))
+    try:
+        yield _FORMATS.get()
+    finally:
+        _FORMATS.reset(token)
+
+
+def drawn_as(formats: tuple[str, ...], function: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """``function(*args, **kwargs)`` with its figures rendered in ``formats`` (for worker processes)."""
+    with figure_formats(formats):
+        return function(*args, **kwargs)
+
+
 def _save_png_pdf(fig: Figure, out_dir: Path, stem: str, dpi: float | str) -> list[Path]:
-    """``<stem>.png`` and ``<stem>.pdf`` with the fixed metadata and no dates; returns their paths."""
-    png, pdf = out_dir / f"{stem}.png", out_dir / f"{stem}.pdf"
+    """``<stem>.png`` and ``<stem>.pdf`` (those of :func:`figure_formats`) with the fixed metadata and
+    no dates; returns their paths."""
+    paths = []
     with _fixed_dates():
-        fig.savefig(png, dpi=dpi, metadata=PNG_METADATA, pil_kwargs=PNG_OPTIONS)
-        fig.savefig(pdf, metadata=PDF_METADATA)
-    return [png, pdf]
+        for kind in _FORMATS.get():
+            path = out_dir / f"{stem}.{kind}"
+            if kind == "png":
+                fig.savefig(path, dpi=dpi, metadata=PNG_METADATA, pil_kwargs=PNG_OPTIONS)
+            else:
+                fig.savefig(path, metadata=PDF_METADATA)
+            paths.append(path)
+    return paths
 
 
 def save_figure(fig: Figure, data: pd.DataFrame, out_dir: Path, stem: str, *, bottom_in: float = 0.55) -> list[Path]:
-    """Write ``<stem>.csv`` (the data drawn), ``<stem>.png`` and ``<stem>.pdf``; returns the paths."""
+    """Write ``<stem>.csv`` (the data drawn), ``<stem>.png`` and ``<stem>.pdf`` (:func:`figure_formats`);
+    returns the paths."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [write_csv(data, out_dir / f"{stem}.csv")]

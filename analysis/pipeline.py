@@ -11,7 +11,8 @@ Layout written under ``out_dir``::
     tables/replication.csv            published vs this study (shipped protocols only)
     tables/summary.md, summary.tex    results in the shape of the paper's paragraphs
     figures/<stem>.{csv,png,pdf}      Figs. 2b, 4b, 5-8, metrics by trial number, one quality figure
-                                      per session (names: analysis.figures_catalog)
+                                      per session (names: analysis.figures_catalog); the CSV always,
+                                      the PNG and PDF as ``figure_formats`` asks (both by default)
     report.md                         links, versions, sessions included and excluded
     .analysis-results                 marks the folder as this command's (RESULTS_MARKER)
 
@@ -30,6 +31,7 @@ from collections.abc import Callable
 from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -113,7 +115,8 @@ def _empty(columns: tuple[str, ...]) -> pd.DataFrame:
 
 def analyze(data_dir: Path | str, out_dir: Path | str, *, include_simulated: bool = False,
             include_partial: bool = False, inference: str = "satterthwaite",
-            progress: ProgressCallback | None = None, jobs: int | None = None) -> AnalysisResult:
+            progress: ProgressCallback | None = None, jobs: int | None = None,
+            figure_formats: tuple[str, ...] = figures.FIGURE_FORMATS) -> AnalysisResult:
     """Analyse every complete session under ``data_dir`` into ``out_dir`` (see the module docstring).
 
     ``include_partial``: also sessions that stopped early, with their complete trials only (the
@@ -128,6 +131,10 @@ def analyze(data_dir: Path | str, out_dir: Path | str, *, include_simulated: boo
     (default: one per core, :func:`analysis.parallel.default_jobs`; 1 runs everything in this
     process). The results do not depend on it, to the last byte of every table.
 
+    ``figure_formats``: which of :data:`analysis.figures.FIGURE_FORMATS` each figure is rendered
+    in beside its CSV (an empty tuple: the CSVs only, which skips most of the drawing time; every
+    figure's content is the same either way).
+
     Raises :class:`~analysis.errors.NoSessionsError` (or its subclass
     ``SimulatedOnlyError``) when nothing can be analysed, and
     :class:`~analysis.errors.AnalysisError` when ``out_dir`` cannot be
@@ -137,9 +144,11 @@ def analyze(data_dir: Path | str, out_dir: Path | str, *, include_simulated: boo
     data_dir, out_dir = Path(data_dir), Path(out_dir)
     workers = resolve_jobs(jobs)
     check_inference(inference)
+    formats = figures.check_figure_formats(figure_formats)
     try:
-        return _analyze(data_dir, out_dir, _Options(include_simulated, include_partial, inference),
-                        progress or (lambda message: None), workers)
+        with figures.figure_formats(formats):
+            return _analyze(data_dir, out_dir, _Options(include_simulated, include_partial, inference, formats),
+                            progress or (lambda message: None), workers)
     except OSError as error:
         where = error.filename or out_dir
         raise AnalysisError(f"cannot write results to {where}: {error.strerror or error}") from error
@@ -150,6 +159,17 @@ class _Options:
     include_simulated: bool
     include_partial: bool
     inference: str
+    figure_formats: tuple[str, ...]
+
+
+class _Drawing(Executor):
+    """``pool`` whose calls render their figures in ``formats`` (a worker has its own context)."""
+
+    def __init__(self, pool: Executor, formats: tuple[str, ...]) -> None:
+        self._pool, self._formats = pool, formats
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future:
+        return self._pool.submit(figures.drawn_as, self._formats, fn, *args, **kwargs)
 
 
 def _analyze(data_dir: Path, out_dir: Path, options: _Options, step: ProgressCallback,
@@ -158,7 +178,8 @@ def _analyze(data_dir: Path, out_dir: Path, options: _Options, step: ProgressCal
     sessions, exclusions = load_sessions(data_dir, include_simulated=options.include_simulated,
                                          include_partial=options.include_partial)
     step(f"sessions: {len(sessions)} found")
-    with worker_pool(workers) as pool:
+    with worker_pool(workers) as workers_pool:
+        pool = _Drawing(workers_pool, options.figure_formats)
         passes = _session_passes(pool, sessions, step)
         table = metrics_table(sessions, parts=[p.metrics for p in passes])
         exclusions = exclusions + table.exclusions

@@ -80,25 +80,32 @@ def _tables(out_dir: Path, tables: dict[str, Path]) -> list[str]:
     return lines
 
 
-def _figure_link(out_dir: Path, png: Path, label: str) -> str:
-    """``[label](png) ([pdf](...), [data](...))``: a figure and its two siblings."""
-    rel = png.relative_to(out_dir).as_posix()
-    stem = rel[: -len(".png")]
-    return f"[{label}]({rel}) ([pdf]({stem}.pdf), [data]({stem}.csv))"
+def _figure_link(out_dir: Path, files: dict[str, Path], label: str | None = None) -> str:
+    """``[label](png) ([pdf](...), [data](...))``: a figure and its siblings, those that were written
+    (the first of PNG, PDF, CSV is the link; ``label`` defaults to its path)."""
+    rels = {kind: path.relative_to(out_dir).as_posix() for kind, path in files.items()}
+    kinds = [kind for kind in ("png", "pdf", "csv") if kind in rels]
+    main, siblings = kinds[0], kinds[1:]
+    names = {"pdf": "pdf", "csv": "data"}
+    tail = f" ({', '.join(f'[{names[k]}]({rels[k]})' for k in siblings)})" if siblings else ""
+    return f"[{label or rels[main]}]({rels[main]}){tail}"
 
 
 def _figures(out_dir: Path, figures: list[Path]) -> list[str]:
     """One line per figure; the figures drawn per session or per participant share one line per kind."""
     lines = ["", "## Figures", ""]
-    pngs = sorted(p for p in figures if p.suffix == ".png")
-    calibration = [p for p in pngs if p.stem.startswith("calibration_")]
-    quality = [p for p in pngs if p.stem.startswith("quality_")]
-    transfer = [p for p in pngs if "_chirp_transfer_function_sub-" in p.stem]
-    bode = [p for p in pngs if "_inverse_filter_bode_sub-" in p.stem]
+    by_stem: dict[Path, dict[str, Path]] = {}
+    for path in figures:
+        if path.suffix in (".png", ".pdf", ".csv"):
+            by_stem.setdefault(path.with_suffix(""), {})[path.suffix[1:]] = path
+    stems = sorted(by_stem)
+    calibration = [p for p in stems if p.name.startswith("calibration_")]
+    quality = [p for p in stems if p.name.startswith("quality_")]
+    transfer = [p for p in stems if "_chirp_transfer_function_sub-" in p.name]
+    bode = [p for p in stems if "_inverse_filter_bode_sub-" in p.name]
     grouped = {*calibration, *quality, *transfer, *bode}
-    for png in [p for p in pngs if p not in grouped]:
-        rel = png.relative_to(out_dir).as_posix()
-        lines.append(f"- {_figure_link(out_dir, png, rel)}: {figure_sentence(png.stem)}")
+    for stem in [p for p in stems if p not in grouped]:
+        lines.append(f"- {_figure_link(out_dir, by_stem[stem])}: {figure_sentence(stem.name)}")
     for group, text in ((calibration, "Calibration loops u vs theta per participant and session, with the identified "
                                       "static maps when the models file loads (Fig. 4b): "),
                         (transfer, "Empirical transfer function of the calibration chirp (Welch, with coherence) "
@@ -109,10 +116,10 @@ def _figures(out_dir: Path, figures: list[Path]) -> list[str]:
                         (quality, "Recording quality per participant and session (loop lateness and overruns, EMG "
                                   "spectrum per channel with the power line, pressure command vs measured): ")):
         if group:
-            links = [_figure_link(out_dir, png, "sub-" + png.stem.split("_sub-", 1)[-1].replace("_", " "))
-                     for png in group]
+            links = [_figure_link(out_dir, by_stem[stem], "sub-" + stem.name.split("_sub-", 1)[-1].replace("_", " "))
+                     for stem in group]
             lines.append("- " + text + "; ".join(links) + ".")
-    if not pngs:
+    if not stems:
         lines.append("No figures were drawn.")
     return lines
 

@@ -20,8 +20,9 @@ with each branch piecewise linear on :data:`N_NODES` nodes over the chirp's inpu
 the gain). For a given P the node values are a linear least-squares problem; P's three
 parameters (two reflection coefficients of its denominator, so every iterate is stable, and
 its real zero within :data:`MAX_ZERO_RADIUS`) are found by Levenberg-Marquardt on the
-residual left after that projection (variable projection, Golub and Pereyra 1973), started
-from the paper's estimate and from neutral second-order starts. The fit uses the samples
+residual left after that projection (variable projection, Golub and Pereyra 1973), run from
+whichever start leaves the least residual: the paper's estimate or a neutral second-order P
+with poles of 0.25-8 Hz (damping 0.7). The fit uses the samples
 after the settling cycles only; the branches themselves are not a model the controller
 uses (they are the chirp's loop, not a map of every input history).
 """
@@ -45,7 +46,7 @@ MAX_ZERO_RADIUS = 0.99
 """P's real zero is kept within this radius (minimum phase, as :mod:`controller.refine`)."""
 _RIDGE = 1e-9  # relative ridge on the node values: a node the chirp never reaches stays finite
 _START_HZ = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)  # neutral starts: poles at these frequencies, damping 0.7
-_REFINED_STARTS = 2  # starts of least residual that the solver is run from
+_REFINED_STARTS = 1  # starts of least residual that the solver is run from (24 of 24 test plants need no second)
 
 
 @dataclass(frozen=True)
@@ -130,7 +131,7 @@ def fit_plant_rate_independent(u: np.ndarray, y: np.ndarray, dt: float, init: Di
     """P(z) from the chirp ``u`` -> ``y`` with the static part left free (module docstring).
 
     ``init``: a second-order P(z) with one zero to start from (the paper's estimate); the neutral
-    starts are tried as well and the least residual is kept. Raises
+    starts are tried as well, and the solver runs from the one with the least residual. Raises
     :class:`IdentificationError` (segment "chirp") when the chirp is too short for the
     settling cycles and the parameters, or the input is flat.
     """

@@ -21,9 +21,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default), or Wald z")
     parser.add_argument("--jobs", type=int, default=None, metavar="N",
                         help="worker processes for reading, metrics and figures (default: one per core; 1: none)")
+    parser.add_argument("--figure-formats", type=_formats, default=("png", "pdf"), metavar="LIST",
+                        help="formats each figure is rendered in beside its CSV, comma-separated: png,pdf "
+                             "(default), png, pdf, or none (the CSVs only: most of the drawing time saved)")
     parser.add_argument("--force", action="store_true",
                         help="write into a session folder, the data folder, or a folder holding results that "
                              "analyze did not write (never over a recording or a session file)")
+
+
+def _formats(text: str) -> tuple[str, ...]:
+    """``png,pdf`` -> ("png", "pdf"); ``none`` -> (); anything else: argparse's one-line error."""
+    names = [name.strip().lower() for name in text.split(",") if name.strip()]
+    if names == ["none"]:
+        return ()
+    unknown = [name for name in names if name not in ("png", "pdf")]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f"{text!r}: give png, pdf, png,pdf or none")
+    return tuple(names)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     with StepProgress("analyze") as progress:
         result = analyze(args.data_dir, args.out, include_simulated=args.include_simulated,
                          include_partial=args.include_partial, inference=args.inference, progress=progress,
-                         jobs=args.jobs)
+                         jobs=args.jobs, figure_formats=args.figure_formats)
     excluded = len(result.exclusions)
     print(f"analysed {len(result.sessions)} session(s), {len(result.metrics)} trial rows; "
           f"{excluded} item(s) excluded or noted (see report)")

@@ -102,21 +102,22 @@ def figure_signature(fig) -> dict:
 
 @contextmanager
 def recorded_figures() -> Iterator[dict[str, dict]]:
-    """While active, every ``Figure.savefig`` in this process records the figure's signature by file stem."""
-    from matplotlib.figure import Figure
+    """While active, every figure saved in this process records its signature by file stem (where
+    ``analysis.figures`` renders it, so also when no format is rendered)."""
+    from analysis import figures
 
     recorded: dict[str, dict] = {}
-    original = Figure.savefig
+    original = figures._save_png_pdf
 
-    def savefig(self, fname, *args, **kwargs):
-        recorded.setdefault(Path(fname).stem, figure_signature(self))
-        return original(self, fname, *args, **kwargs)
+    def save(fig, out_dir, stem, dpi):
+        recorded.setdefault(stem, figure_signature(fig))
+        return original(fig, out_dir, stem, dpi)
 
-    Figure.savefig = savefig
+    figures._save_png_pdf = save
     try:
         yield recorded
     finally:
-        Figure.savefig = original
+        figures._save_png_pdf = original
 
 
 def normalised_report(text: str, data_dir: Path) -> str:

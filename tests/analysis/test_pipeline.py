@@ -8,6 +8,8 @@ import pytest
 from fixtures import STUDY2_TORQUE, build_study1, build_study2, rewrite_json
 
 from analysis.columns import STUDY1_COLUMNS, STUDY2_CONTRAST_COLUMNS, STUDY2_MODEL_COLUMNS
+from analysis.errors import AnalysisError
+from analysis.figures import check_figure_formats
 from analysis.metrics import TABLE_COLUMNS
 from analysis.pipeline import analyze
 from analysis.published import REPLICATION_COLUMNS, load_published
@@ -42,7 +44,7 @@ def data_dir(tmp_path_factory):
 def result(data_dir, tmp_path_factory):
     messages = []
     out = tmp_path_factory.mktemp("results")
-    res = analyze(data_dir, out, progress=messages.append)
+    res = analyze(data_dir, out, progress=messages.append, figure_formats=())  # CSVs: the content, not the pixels
     res.progress_messages = messages
     return res
 
@@ -95,9 +97,9 @@ def test_effects_come_out_as_generated(result):
     assert float(rep["this_study"]) == pytest.approx(row["percent_change_vs_none"])
 
 
-def test_every_figure_has_png_pdf_and_csv(result):
+def test_every_figure_has_its_csv_and_no_format_was_rendered(result):
     figures = result.out_dir / "figures"
-    stems = {p.stem for p in figures.glob("*.png")}
+    stems = {p.stem for p in figures.glob("*.csv")}
     expected = {f"{STUDY1}_nrmse_lag_by_model", f"{STUDY1}_nrmse_lag_by_pouch", f"{STUDY2}_acceleration_by_condition",
                 f"{STUDY2}_torque_emg_change_by_speed", f"{STUDY2}_reaching_change_and_finish_time",
                 f"{STUDY2}_example_reaching", f"{STUDY2}_example_tracking_triangle_8dps",
@@ -107,9 +109,8 @@ def test_every_figure_has_png_pdf_and_csv(result):
     calibration = {s for s in stems if s.startswith("calibration_")}
     assert len(calibration) == 3 + 2 + 3  # one per analysed session with a calibration trial
     assert len({s for s in stems if s.startswith("quality_")}) == len(result.sessions)  # one per session
-    for stem in stems:
-        for suffix in (".csv", ".pdf"):
-            assert (figures / f"{stem}{suffix}").is_file(), stem + suffix
+    assert sorted(p.suffix for p in figures.iterdir()) == [".csv"] * len(stems)  # figure_formats=()
+    assert sorted(result.figures) == sorted(figures.iterdir())
     example = pd.read_csv(figures / f"{STUDY2}_example_tracking_triangle_8dps.csv")
     assert {"t", "target_deg", "theta_deg", "u_kpa", "torque_nm", "env_FCU"} <= set(example.columns)
     assert set(example["condition"]) == {"none", "static", "dynamic", "dynamic_nolpv"}
@@ -145,7 +146,7 @@ def test_progress_is_reported(result):
 @pytest.mark.slow  # several seconds of wall-clock time: CI runs it (-m slow)
 def test_rerun_through_cli_gives_identical_files(result, data_dir, tmp_path, capsys):
     out = tmp_path / "again"
-    assert main(["analyze", str(data_dir), "--out", str(out)]) == 0
+    assert main(["analyze", str(data_dir), "--out", str(out), "--figure-formats", "none"]) == 0
     printed = capsys.readouterr()
     assert f"report: {out / 'report.md'}" in printed.out
     assert all(line.startswith("analyze: ") for line in printed.err.splitlines())  # progress, not a terminal
@@ -155,6 +156,37 @@ def test_rerun_through_cli_gives_identical_files(result, data_dir, tmp_path, cap
     for rel in first:
         if rel.suffix in (".csv", ".png", ".pdf", ".tex") or rel.name == "summary.md":
             assert (result.out_dir / rel).read_bytes() == (out / rel).read_bytes(), rel
+
+
+@pytest.mark.parametrize("formats", [("gif",), ("png", "svg"), "png"])
+def test_unknown_figure_formats_are_refused_before_anything_is_read(tmp_path, formats):
+    with pytest.raises(AnalysisError, match="figure format"):
+        analyze(tmp_path / "nowhere", tmp_path / "out", figure_formats=formats)
+    assert not (tmp_path / "out").exists()
+
+
+def test_figure_formats_are_written_in_their_own_order():
+    assert check_figure_formats(["pdf", "png"]) == ("png", "pdf")
+    assert check_figure_formats(["pdf"]) == ("pdf",) and check_figure_formats([]) == ()
+
+
+@pytest.mark.parametrize("value", ["gif", "png,tiff", ""])
+def test_the_command_line_refuses_an_unknown_figure_format_as_a_usage_error(tmp_path, capsys, value):
+    with pytest.raises(SystemExit) as usage:  # argparse: the usage, then one line naming the option
+        main(["analyze", str(tmp_path), "--out", str(tmp_path / "out"), "--figure-formats", value])
+    assert usage.value.code == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "argument --figure-formats" in last and "give png, pdf, png,pdf or none" in last
+
+
+@pytest.mark.slow  # a whole analysis rendering one format: CI runs it (-m slow)
+def test_pdf_only_writes_pdfs_beside_the_csvs_and_the_report_links_them(data_dir, tmp_path):
+    res = analyze(data_dir, tmp_path / "out", figure_formats=("pdf",))
+    figures = res.out_dir / "figures"
+    csvs = {p.stem for p in figures.glob("*.csv")}
+    assert csvs and {p.stem for p in figures.glob("*.pdf")} == csvs and not list(figures.glob("*.png"))
+    report = res.report.read_text()
+    assert "](figures/fig2b_effort_response.pdf) ([data](figures/fig2b_effort_response.csv))" in report
 
 
 def test_published_values_cite_a_section_each():
@@ -222,7 +254,7 @@ def test_analyze_keeps_a_folder_it_did_not_make_unless_forced_then_owns_it(data_
     assert (out / "report.md").read_text(encoding="utf-8") == "someone else's report\n"
     assert main(["analyze", str(data_dir), "--out", str(out), "--force"]) == 0
     assert (out / "report.md").read_text(encoding="utf-8") != "someone else's report\n"
-    assert main(["analyze", str(data_dir), "--out", str(out)]) == 0  # now marked as analyze's own: re-run clears it
+    assert main(["analyze", str(data_dir), "--out", str(out), "--figure-formats", "none"]) == 0  # now marked as analyze's own: re-run clears it
 
 
 def _partial_study(tmp_path):

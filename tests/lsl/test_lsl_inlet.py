@@ -173,12 +173,21 @@ def test_a_unit_that_is_not_a_voltage_is_an_error(outlets, sources):
 
 
 # lost, missing, stalled ------------------------------------------------------------------
-def test_no_stream_found_within_the_timeout_is_an_error():
+def test_no_stream_found_within_the_timeout_is_an_error(monkeypatch):
+    import pylsl
+
+    asked = []
+    real = pylsl.resolve_bypred
+
+    def resolve(predicate, minimum, timeout):  # the real search, with the timeout it was given noted
+        asked.append(timeout)
+        return real(predicate, minimum, timeout)
+
+    monkeypatch.setattr(pylsl, "resolve_bypred", resolve)
     source = LSLInletEMG(channels=["FCU"], rate_hz=RATE_HZ, source_id="nobody-streams-this", resolve_timeout_s=0.3)
-    began = time.monotonic()
     with pytest.raises(EMGError, match=r"no LSL stream source_id='nobody-streams-this' found within 0.3 s"):
         source.start()
-    assert time.monotonic() - began < 3.0
+    assert asked == [0.3]  # the protocol's timeout, not the 5 s default (no wall-clock bound: shared machines)
     with pytest.raises(RigNotOpenError):
         source.read_available()
 
