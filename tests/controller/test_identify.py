@@ -247,11 +247,13 @@ BAD_CASES = [
     ("overlap", "loop2", "overlap"),
     ("outside", "chirp", "outside the recording"),
     ("duplicate", "loop4", "more than once"),
-    ("chirp_inverted", "chirp", "disagree (sign or scale)"),
+    # every restart of the P fit fails on an inverted chirp: about 10 s, so CI runs it (-m slow)
+    pytest.param("chirp_inverted", "chirp", "disagree (sign or scale)", marks=pytest.mark.slow),
 ]
 
 
-@pytest.mark.parametrize(("case", "segment", "needle"), BAD_CASES, ids=[c[0] for c in BAD_CASES])
+@pytest.mark.parametrize(("case", "segment", "needle"), BAD_CASES,
+                         ids=[getattr(c, "values", c)[0] for c in BAD_CASES])
 def test_bad_input_raises_identification_error_naming_the_segment(recording, case, segment, needle):
     t, u, y, segs = _case(recording, case)
     with pytest.raises(IdentificationError) as info:

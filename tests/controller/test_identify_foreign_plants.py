@@ -9,7 +9,7 @@ are given what identification never has: the true intermediate signal ``v``.
 
 A fast subset runs by default (seed 2, a play plant with 0.64 Hz poles, where the
 paper's two-step estimate misses P by 12 % / 15 deg; seed 5, a strong Bouc-Wen plant, where it
-misses by 67 % / 39 deg); ``-m slow`` runs 24 plants, play and Bouc-Wen alternating.
+misses by 67 % / 39 deg, in the two-step test); ``-m slow`` runs 24 plants, play and Bouc-Wen alternating.
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from controller.lti import DiscreteTF, fit_output_error
 from controller.refine import refine_hammerstein
 from controller.static_models import fit_static_map, fit_static_maps
 
-FAST_SEEDS = (2, 5)
+FAST_SEEDS = (2,)  # seed 5 (strong Bouc-Wen) by default too, in the two-step test below
 SLOW_SEEDS = tuple(range(24))
 GAIN_TOL, PHASE_TOL_DEG = 0.05, 5.0  # D3's P(z) against the truth, 0.1-5 Hz
 ZERO_SIDE_MIN = 0.25  # a zero nearer the origin moves P's phase by under 5 deg up to 5 Hz

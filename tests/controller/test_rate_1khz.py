@@ -108,6 +108,7 @@ def test_fits_at_1ms_and_10ms_describe_the_same_plant(plant_1k):
     np.testing.assert_allclose(s_plane(plant_1k), s_plane(plant_100), rtol=0.05)
 
 
+@pytest.mark.slow  # Eq. 17 solved at 1 ms and 10 ms, about 10 s: CI runs it (-m slow)
 def test_inverse_designed_at_1ms_inverts_the_plant_as_the_10ms_design_does(designs, inverse_1k):
     # Eq. 17 at each sample time, for the true plant sampled at each. A 2-zero 2-pole F cannot
     # cancel the 8 Hz zero: |M - F P| measured 0.055 / 0.057 to 0.5 Hz, 0.124 / 0.151 to 2 Hz

@@ -210,6 +210,7 @@ def test_population_is_deterministic_spread_and_within_bounds():
     assert 0.9 < np.median(stiffness) < 1.5
 
 
+@pytest.mark.slow  # two fresh interpreters, about 6 s: CI runs it (-m slow)
 def test_population_does_not_depend_on_pythons_hash_seed():
     code = "from hardware.sim.population import draw_parameters as d; print(repr(sorted(d('HASH01', 3).items())))"
     outputs = set()

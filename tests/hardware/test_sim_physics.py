@@ -132,6 +132,7 @@ def minus_3db_hz(actuator: str) -> float:
     raise AssertionError(f"{actuator}: no -3 dB crossing in {gains_db} at {freqs}")
 
 
+@pytest.mark.slow  # sine responses of both pouches at many frequencies, about 10 s: CI runs it (-m slow)
 def test_large_pouch_has_lower_measured_bandwidth():
     small = minus_3db_hz("small_pouch")
     large = minus_3db_hz("large_pouch")

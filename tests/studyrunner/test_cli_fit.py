@@ -267,6 +267,7 @@ def test_fit_plots_pointing_at_a_file_is_one_line(good_trial, tmp_path, capsys):
     assert not (tmp_path / "m.json").exists()
 
 
+@pytest.mark.slow  # three fresh interpreters that import the analysis stack, about 12 s: CI runs them (-m slow)
 @pytest.mark.parametrize(("column", "factor", "needle"), [
     ("theta_deg", 1e300, "beyond the physical bound of +-360"),
     ("u_kpa", 1e300, "beyond the physical bound of +-1000"),
