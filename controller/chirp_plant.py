@@ -28,7 +28,8 @@ uses (they are the chirp's loop, not a map of every input history).
 """
 from __future__ import annotations
 
-__all__ = ["MAX_ZERO_RADIUS", "N_NODES", "SETTLE_CYCLES", "ChirpPlant", "fit_plant_rate_independent"]
+__all__ = ["MAX_ZERO_RADIUS", "N_NODES", "SETTLE_CYCLES", "ChirpPlant", "branch_basis", "fit_plant_rate_independent",
+           "neutral_plant"]
 
 from dataclasses import dataclass
 
@@ -119,11 +120,12 @@ def _params(tf: DiscreteTF) -> np.ndarray:
     return np.array([np.arctanh(k1), np.arctanh(k2), np.arctanh(q)])
 
 
-def _neutral(f_hz: float, dt: float) -> np.ndarray:
+def neutral_plant(f_hz: float, dt: float) -> DiscreteTF:
+    """A start for a P(z) fit: second-order poles at ``f_hz`` with damping 0.7, zero at 0, unit DC gain."""
     wn = 2.0 * np.pi * f_hz
     pole = np.exp((-0.7 * wn + 1j * wn * np.sqrt(1.0 - 0.49)) * dt)
     den = [1.0, -2.0 * pole.real, abs(pole) ** 2]
-    return _params(DiscreteTF([sum(den), 0.0], den, dt))
+    return DiscreteTF([sum(den), 0.0], den, dt)
 
 
 def fit_plant_rate_independent(u: np.ndarray, y: np.ndarray, dt: float, init: DiscreteTF | None = None, *,
@@ -157,7 +159,7 @@ def fit_plant_rate_independent(u: np.ndarray, y: np.ndarray, dt: float, init: Di
         c = np.linalg.solve(gram + ridge * np.eye(gram.shape[0]), a @ target)
         return (target - c @ a) / scale
 
-    starts = ([_params(init)] if init is not None else []) + [_neutral(f, dt) for f in _START_HZ]
+    starts = ([_params(init)] if init is not None else []) + [_params(neutral_plant(f, dt)) for f in _START_HZ]
     costs = [float(np.sum(residual(p0) ** 2)) for p0 in starts]
     best, evaluations = None, len(starts)
     for k in np.argsort(costs)[:_REFINED_STARTS]:  # Levenberg-Marquardt from the most promising starts

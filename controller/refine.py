@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from .chirp_plant import ChirpPlant, fit_plant_rate_independent
+from .chirp_plant import ChirpPlant, fit_plant_rate_independent, neutral_plant
 from .errors import IdentificationError
 from .lti import DiscreteTF, OEFit, fit_output_error, oe_fit_figures
 from .static_maps import StaticMap
@@ -106,7 +106,7 @@ def fit_plant(v: np.ndarray, y: np.ndarray, dt: float, init: DiscreteTF | None =
     """
     fits = [fit_output_error(v, y, dt, init=init, segment="chirp", max_zero_radius=MAX_ZERO_RADIUS)]
     if not _regular(fits[0]):
-        fits += [fit_output_error(v, y, dt, init=_neutral_start(f, dt), segment="chirp",
+        fits += [fit_output_error(v, y, dt, init=neutral_plant(f, dt), segment="chirp",
                                   max_zero_radius=MAX_ZERO_RADIUS) for f in (0.5, 1.0, 2.0, 4.0)]
     good = [f for f in fits if _regular(f)]
     if not good:
@@ -128,13 +128,6 @@ def _regular_tf(tf: DiscreteTF) -> bool:
     gain = tf.dc_gain() if sum(tf.den) != 0.0 else float("nan")
     poles = tf.poles()
     return bool(np.isfinite(gain) and gain > 0.0 and (poles.size == 0 or np.max(np.abs(poles)) < 1.0 - 1e-6))
-
-
-def _neutral_start(f_hz: float, dt: float) -> DiscreteTF:
-    wn = 2.0 * np.pi * f_hz
-    pole = np.exp((-0.7 * wn + 1j * wn * np.sqrt(1.0 - 0.49)) * dt)
-    den = [1.0, -2.0 * pole.real, abs(pole) ** 2]
-    return DiscreteTF([sum(den), 0.0], den, dt)
 
 
 def deconvolve(theta: np.ndarray, plant: DiscreteTF, cutoff_hz: float = DECONVOLUTION_CUTOFF_HZ) -> np.ndarray:
