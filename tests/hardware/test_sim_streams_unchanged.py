@@ -34,6 +34,7 @@ def test_every_stream_has_the_values_it_had(streams):
         for name, expected in columns.items():
             got = streams[key][name]
             n, max_abs = expected[0], max(abs(expected[4]), abs(expected[5]))
+            max_abs = 0.0 if max_abs != max_abs else max_abs  # an all-NaN column (the NaN filters): NaN == NaN
             # a last printed digit may flip under reordering: 1e-8 of a value, n of them in a sum
             atol = {"sum": n, "sum of squares": n * max_abs, "index-weighted sum": n}
             for stat, g, e in zip(STATS, got, expected, strict=True):
