@@ -131,6 +131,7 @@ def test_a_1khz_real_loop_marks_each_busy_window_from_its_own_deadline():
 
 
 @pytest.mark.slow
+@pytest.mark.wallclock  # a real 1 kHz loop: a test beside it stalls it (535 rows behind, 284 overruns, measured)
 def test_stream_writer_keeps_up_with_a_1khz_real_loop(tmp_path):
     # with a spin longer than the period (2 ms at 1 kHz) the busy window never closed: the writer
     # waited out its 50 ms limit per row and fell a second behind (measured 1001-1080 rows of
