@@ -44,7 +44,7 @@ N_NODES = 40
 SETTLE_CYCLES = 4
 """Chirp cycles (input maxima) left out at the start: the minor loop settles in them."""
 MAX_ZERO_RADIUS = 0.99
-"""P's real zero is kept within this radius (minimum phase, as :mod:`controller.refine`)."""
+"""P's zero is kept within this radius (minimum phase, never cancelling a pole near z = 1); both P fits use it."""
 _RIDGE = 1e-9  # relative ridge on the node values: a node the chirp never reaches stays finite
 _START_HZ = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)  # neutral starts: poles at these frequencies, damping 0.7
 _REFINED_STARTS = 1  # starts of least residual that the solver is run from (24 of 24 test plants need no second)

@@ -52,13 +52,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from .chirp_plant import ChirpPlant, fit_plant_rate_independent, neutral_plant
+from .chirp_plant import MAX_ZERO_RADIUS, ChirpPlant, fit_plant_rate_independent, neutral_plant
 from .errors import IdentificationError
 from .lti import DiscreteTF, OEFit, fit_output_error, oe_fit_figures
 from .static_maps import StaticMap
 
-MAX_ZERO_RADIUS = 0.99
-"""P's zero is kept within this radius: minimum phase, and never cancelling a pole near z = 1."""
 DECONVOLUTION_CUTOFF_HZ = 2.0
 """Low-pass before ``P^-1`` on the loops (40 times the 0.05 Hz loop rate; keeps noise from being amplified)."""
 
@@ -105,10 +103,10 @@ def fit_plant(v: np.ndarray, y: np.ndarray, dt: float, init: DiscreteTF | None =
     Raises :class:`IdentificationError` when no fit is usable.
     """
     fits = [fit_output_error(v, y, dt, init=init, segment="chirp", max_zero_radius=MAX_ZERO_RADIUS)]
-    if not _regular(fits[0]):
+    if not _regular_tf(fits[0].tf):
         fits += [fit_output_error(v, y, dt, init=neutral_plant(f, dt), segment="chirp",
                                   max_zero_radius=MAX_ZERO_RADIUS) for f in (0.5, 1.0, 2.0, 4.0)]
-    good = [f for f in fits if _regular(f)]
+    good = [f for f in fits if _regular_tf(f.tf)]
     if not good:
         gain = fits[0].tf.dc_gain()
         raise IdentificationError(
@@ -119,12 +117,8 @@ def fit_plant(v: np.ndarray, y: np.ndarray, dt: float, init: DiscreteTF | None =
     return PlantFit(DiscreteTF([b / gain for b in oe.tf.num], oe.tf.den, dt), gain, oe)
 
 
-def _regular(fit: OEFit) -> bool:
-    """A usable P: positive finite DC gain, poles off the parameterisation's rim (|p| < 1 - 1e-6)."""
-    return _regular_tf(fit.tf)
-
-
 def _regular_tf(tf: DiscreteTF) -> bool:
+    """A usable P: positive finite DC gain, poles off the parameterisation's rim (|p| < 1 - 1e-6)."""
     gain = tf.dc_gain() if sum(tf.den) != 0.0 else float("nan")
     poles = tf.poles()
     return bool(np.isfinite(gain) and gain > 0.0 and (poles.size == 0 or np.max(np.abs(poles)) < 1.0 - 1e-6))
