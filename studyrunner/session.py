@@ -25,7 +25,7 @@ from . import __version__
 from .blocks import BlockContext, execute_block
 from .clock import Clock, RealClock, SimClock
 from .display import open_display
-from .errors import OPERATOR_ABORT, SessionStoreError, TrialAborted, stop_reason
+from .errors import OPERATOR_ABORT, SessionStoreError, TrialAborted, interrupt_behind, stop_reason
 from .lsl_outlets import LSLOutletError, SessionOutlets
 from .observer import RunObserver
 from .participant_info import collect_participant_info
@@ -120,9 +120,12 @@ def start_session(protocol_path: str | Path, participant_id: str, options: RunOp
                 f"planned {plan.total_duration_s / 60:.1f} min, seed {plan.seed}"
             )
             execution = _SessionExecution(store, protocol, options)
-        except KeyboardInterrupt as error:  # before the first trial: the session folder stays resumable
-            store.close_down(stop_reason(error))
-            return _outcome(store, "aborted", stop_reason(error))
+        except (KeyboardInterrupt, ImportError) as error:  # before the first trial: the folder stays resumable
+            interrupt = interrupt_behind(error)
+            if interrupt is None:
+                raise
+            store.close_down(stop_reason(interrupt))
+            return _outcome(store, "aborted", stop_reason(interrupt))
         return execution.run()
 
 
@@ -311,6 +314,7 @@ class _SessionExecution:
 
     def _stopped(self, error: BaseException) -> SessionOutcome:
         """Close the session down after ``error``; the outcome says why (SystemExit & co. re-raised)."""
+        error = interrupt_behind(error) or error  # an import a signal broke stands for the signal
         if isinstance(error, TrialAborted):
             reason = error.reason
         elif isinstance(error, KeyboardInterrupt):

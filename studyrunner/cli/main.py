@@ -12,6 +12,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from studyrunner.errors import interrupt_behind
 from studyrunner.interrupts import StopSignals, exit_code
 
 EXIT_USER_ERROR = 2
@@ -112,6 +113,9 @@ def _dispatch(argv: Sequence[str] | None, stop: StopSignals) -> int:
         sys.stderr.close()
         return 0
     except Exception as error:
+        interrupt = interrupt_behind(error)  # a signal that broke an import (see interrupt_behind)
+        if interrupt is not None:
+            raise interrupt from None
         return _user_error(error, args.command)
 
 

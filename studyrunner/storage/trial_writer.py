@@ -21,7 +21,7 @@ from data_schema.channels import EMG_TIME_COLUMNS, EMG_TIME_UNITS, EMG_UNIT, KIN
 from data_schema.layout import EMG_FILE, KIN_FILE, SIDECAR_FILE, timestamp_iso
 from data_schema.session import PlannedTrial, TrialSidecar
 
-from ..errors import SessionStoreError, TrialAborted, stop_reason
+from ..errors import SessionStoreError, TrialAborted, interrupt_behind, stop_reason
 from .fileio import atomic_write_bytes, sha256_file
 from .streams import StreamWriter
 
@@ -69,8 +69,9 @@ def abort_reason(error: BaseException | None) -> str:
         return "trial ended without finish()"
     if isinstance(error, TrialAborted):
         return error.reason
-    if isinstance(error, KeyboardInterrupt):
-        return stop_reason(error)
+    interrupt = interrupt_behind(error)  # an import a signal broke counts as the signal
+    if interrupt is not None:
+        return stop_reason(interrupt)
     text = " ".join(f"{type(error).__name__}: {error}".split())
     code = _os_errno(error)
     if code is not None and errno.errorcode.get(code, "") not in text:

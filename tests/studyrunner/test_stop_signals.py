@@ -34,6 +34,7 @@ from session_procs import (
 
 from data_schema.layout import LOCK_FILE
 from studyrunner.cli.main import main
+from studyrunner.errors import StopSignal
 
 PRESSURE = {"id": "range", "kind": "pressure_range", "ceiling_kpa": 150, "ramp_rate_kpa_s": 25}
 LONG_REST = {"id": "long", "kind": "rest", "duration_s": 3000}
@@ -206,3 +207,56 @@ def test_full_disk_aborts_the_trial_and_stays_resumable(tmp_path, marker):
         assert [t.index for t in after.trials if t.status == "running"] == []
         assert (session / LOCK_FILE).stat().st_size < 64    # the reserve was given back and released
         assert leftovers(marker) == []
+
+
+# ------------------------------------------------ a signal that breaks a compiled module's import
+def _broken_import(name: str = "SIGTERM") -> ImportError:
+    """What pybind11 (scipy.optimize._highspy) makes of a stop signal raised while it initialises."""
+    try:
+        try:
+            raise StopSignal(name)
+        except StopSignal as stop:
+            raise ImportError("initialization failed") from stop
+    except ImportError as error:
+        return error
+
+
+def test_a_signal_that_breaks_an_import_while_a_command_starts_is_that_signal(tmp_path, monkeypatch, capsys):
+    import studyrunner.cli.run as run_command
+
+    def run(args):
+        raise _broken_import()
+
+    monkeypatch.setattr(run_command, "run", run)
+    protocol = write_protocol(tmp_path, [PRESSURE, SHORT_REST])
+    code = main(["run", str(protocol), "--participant", "E01", "--dry-run", "--no-display",
+                 "--data", str(tmp_path / "data")])
+    assert code == 128 + signal.SIGTERM
+    assert capsys.readouterr().err.splitlines() == ["studyrunner: stopped by SIGTERM"]
+
+
+def test_a_signal_that_breaks_an_import_mid_trial_stops_the_session_resumably(tmp_path, monkeypatch, capsys):
+    from hardware.sim import SimulatedRig
+
+    read, calls = SimulatedRig.read, {"n": 0}
+
+    def read_then_signal(self, timeout_s=None):
+        calls["n"] += 1
+        if calls["n"] == 300:
+            raise _broken_import("SIGHUP")
+        return read(self, timeout_s)
+
+    monkeypatch.setattr(SimulatedRig, "read", read_then_signal)
+    protocol = write_protocol(tmp_path, [PRESSURE, SHORT_REST])
+    code = main(["run", str(protocol), "--participant", "E02", "--dry-run", "--no-display",
+                 "--data", str(tmp_path / "data")])
+    err = capsys.readouterr().err
+    assert code == 3, err
+    assert "Traceback" not in err
+    session = Path(_resume_line(err).split("studyrunner resume ", 1)[1].split(" --")[0])
+    after = manifest(session)
+    assert after.status == "aborted"
+    assert after.trials[0].status == "aborted"
+    assert after.trials[0].end_reason == "stopped by SIGHUP"
+    monkeypatch.undo()
+    assert main(["resume", str(session), "--no-display"]) == 0
