@@ -76,7 +76,7 @@ def children() -> Iterator[ChildProcesses]:
 def tolerate_loop_stalls(monkeypatch):
     """Identification accepts gaps of up to 0.1 s in a calibration recorded on the wall clock.
 
-    For the whole-session tests paced by the wall clock (``-m wallclock``) that check something
+    For the whole-session tests paced by the wall clock (``-m paced``, ``-m wallclock``) that check something
     else (how EMG from a device or an LSL stream is recorded, the firmware in the loop): these
     shared machines now and then stall a process for 30-80 ms, which no code avoids (the bare
     loop in ``benchmarks/bench_loop.py`` shows the same), and identification rightly refuses a

@@ -23,7 +23,8 @@ def test_analyze_into_a_pipe_prints_progress_lines_on_stderr(tmp_path):
     data = tmp_path / "data"
     build_study2(data, participants=("01", "02", "03"), speeds_dps=(8.0,), trials_per_condition=1,
                  calibration_s=8.0, reaching_hold_s=0.8)
-    done = subprocess.run([*CLI, "analyze", str(data), "--out", str(tmp_path / "out")], capture_output=True,
+    done = subprocess.run([*CLI, "analyze", str(data), "--out", str(tmp_path / "out"), "--figure-formats", "none"],
+                          capture_output=True,
                           text=True, env=NARROW, check=False, cwd=ROOT)
     assert done.returncode == 0, done.stderr
     progress = done.stderr.splitlines()

@@ -252,7 +252,7 @@ def test_analyze_keeps_a_folder_it_did_not_make_unless_forced_then_owns_it(data_
     (out / "report.md").write_text("someone else's report\n", encoding="utf-8")
     _analyze_refused(capsys, data_dir, out, "would replace tables, report.md there; choose another place or pass --force")
     assert (out / "report.md").read_text(encoding="utf-8") == "someone else's report\n"
-    assert main(["analyze", str(data_dir), "--out", str(out), "--force"]) == 0
+    assert main(["analyze", str(data_dir), "--out", str(out), "--force", "--figure-formats", "none"]) == 0
     assert (out / "report.md").read_text(encoding="utf-8") != "someone else's report\n"
     assert main(["analyze", str(data_dir), "--out", str(out), "--figure-formats", "none"]) == 0  # now marked as analyze's own: re-run clears it
 

@@ -36,7 +36,7 @@ def study_results(tmp_path_factory):
         outcomes = pool.map(_dry_run, jobs)
     assert all(status == "complete" for status, _ in outcomes), outcomes
     out = tmp_path_factory.mktemp("replication_results")
-    analyze(data, out, include_simulated=True)
+    analyze(data, out, include_simulated=True, figure_formats=())  # the tables are checked, not the drawings
     return out
 
 
