@@ -14,7 +14,12 @@ become the simulated regulators' set points. The simulated rig's own watchdog
 is off: the firmware's is the one under test.
 
 The firmware's ``device_time_us`` is ``CLOCK_MONOTONIC`` since it started, so
-the simulated physics runs on the wall clock. ``cue()`` goes straight to the
+the simulated physics runs on the wall clock. A microcontroller has its own core; on
+the host its stand-ins (the fw_host process and the plant thread) share the
+computer's: when the thread that opens the rig runs with real-time scheduling (the
+session's loop, ``studyrunner.realtime``), both get ``SCHED_FIFO`` one priority
+below it (:func:`_scheduling_below`), so other work on a loaded machine cannot
+delay the firmware's replies past the driver's read timeout. ``cue()`` goes straight to the
 simulated participant, and ``make_emg("simulated", rig=fil_rig.sim)`` gives the
 same person's EMG.
 """
@@ -24,6 +29,7 @@ __all__ = ["FirmwareInLoopRig", "PlantEncoder", "encoder_word", "firmware_binary
 
 import contextlib
 import fcntl
+import os
 import select
 import shutil
 import subprocess
@@ -43,6 +49,25 @@ FIRMWARE_DIR = Path(__file__).resolve().parents[1] / "firmware"
 _START_TIMEOUT_S = 5.0
 _STOP_TIMEOUT_S = 2.0
 _DAC_FULL_SCALE = (4095, 2000)  # counts, 0.1 kPa (PROTOCOL.md HELLO_REPLY; replaced by the rig's reply)
+
+
+def _scheduling_below() -> int | None:
+    """The ``SCHED_FIFO`` priority for the firmware's stand-ins: one below the calling thread's
+    when it runs ``SCHED_FIFO`` (the loop's thread with real-time granted), else None."""
+    try:
+        if os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0) != os.SCHED_FIFO:
+            return None
+        return max(1, os.sched_getparam(0).sched_priority - 1)
+    except (AttributeError, OSError):
+        return None
+
+
+def _set_fifo(pid: int, priority: int | None) -> None:
+    """``SCHED_FIFO`` at ``priority`` for ``pid`` (a process or a thread's native id); nothing when
+    None or refused."""
+    if priority is not None:
+        with contextlib.suppress(AttributeError, OSError):
+            os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
 
 
 def run_make(*args: str, timeout_s: float = 300.0) -> subprocess.CompletedProcess:
@@ -186,14 +211,17 @@ class FirmwareInLoopRig(SerialRig):
         self._device_s = 0.0
         self.plant_dac_writes = []
         self.sim.open()
+        priority = _scheduling_below()
         try:
             # own session: a terminal's Ctrl-C reaches the runner, which vents and closes the
             # link; the firmware exits by itself when its stdin (the plant) closes, parent killed or not
             self._proc = subprocess.Popen([str(binary)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0,
                                           start_new_session=True)
+            _set_fifo(self._proc.pid, priority)
             self.port_url = self._read_pty_line()
             self._thread = threading.Thread(target=self._serve, name="fil-plant", daemon=True)
             self._thread.start()
+            _set_fifo(self._thread.native_id, priority)
             super()._open_internal()
         except BaseException:
             self._stop_firmware()

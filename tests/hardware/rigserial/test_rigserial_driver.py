@@ -275,3 +275,36 @@ def test_close_vents_terminates_and_reaps_the_firmware(fil_factory):
         os.waitpid(pid, os.WNOHANG)  # already reaped: no zombie left
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)
+
+
+def test_a_real_time_loop_gives_the_firmware_and_the_plant_thread_the_priority_below_it(fil_factory):
+    """A microcontroller has its own core: opened from a SCHED_FIFO thread (the session's loop),
+    fw_host and the plant thread run SCHED_FIFO one priority below it, so other work on the
+    machine cannot hold back the firmware's replies; from a normal thread they stay normal."""
+    found: dict[str, object] = {}
+
+    def open_from_a_fifo_thread() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
+        except OSError as error:
+            found["refused"] = error
+            return
+        try:
+            rig = fil_factory()
+            found["firmware"] = (os.sched_getscheduler(rig.firmware_pid), os.sched_getparam(rig.firmware_pid))
+            tid = rig._thread.native_id
+            found["plant"] = (os.sched_getscheduler(tid), os.sched_getparam(tid))
+        finally:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+    opener = threading.Thread(target=open_from_a_fifo_thread)
+    opener.start()
+    opener.join()
+    if "refused" in found:
+        pytest.skip(f"SCHED_FIFO not permitted here ({found['refused']}); CI runs as root")
+    for name in ("firmware", "plant"):
+        policy, param = found[name]
+        assert policy == os.SCHED_FIFO, name
+        assert param.sched_priority == 19, name
+    normal = fil_factory()
+    assert os.sched_getscheduler(normal.firmware_pid) == os.SCHED_OTHER
