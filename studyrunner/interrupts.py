@@ -15,6 +15,16 @@ command modules) nothing needs closing down, and an exception raised inside a
 compiled module's initialisation comes out as an ImportError traceback; so until
 :meth:`StopSignals.raise_from_now` the first signal ends the process at once,
 with one line on stderr.
+
+Later, modules are still imported on first use (scipy by the calibration, matplotlib
+by its plots). A signal whose handler runs inside the import machinery is not raised
+there: raised inside a compiled module's initialisation it becomes
+``ImportError: initialization failed``, and raised in the machinery's own callbacks
+(a module lock's weakref callback) it is printed as "Exception ignored" and lost, so
+the session would go on. The handler leaves such a signal pending and has it
+delivered again :data:`DEFER_S` later (:meth:`StopSignals._defer`), until it lands
+outside any import; then it raises as usual. (Should one still come out of an import
+as an ImportError, ``studyrunner.errors.interrupt_behind`` finds it there.)
 """
 from __future__ import annotations
 
@@ -28,6 +38,20 @@ from types import FrameType
 from .errors import StopSignal
 
 STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+DEFER_S = 0.01
+"""How long a signal that arrived inside an import waits before it is delivered again."""
+_MAX_FRAMES = 500
+
+
+def _inside_import(frame: FrameType | None) -> bool:
+    """True when ``frame`` or a caller of it runs in the import machinery (``importlib._bootstrap``)."""
+    for _ in range(_MAX_FRAMES):
+        if frame is None:
+            return False
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
 
 
 class StopSignals:
@@ -62,6 +86,9 @@ class StopSignals:
         self._previous = {}
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if not self.immediate and _inside_import(frame):
+            self._defer(signum)
+            return
         for sig in STOP_SIGNALS:  # from now on the kernel drops them: nothing interrupts the close-down
             signal.signal(sig, signal.SIG_IGN)
         self.received = signal.Signals(signum)
@@ -71,6 +98,13 @@ class StopSignals:
             os.write(2, f"studyrunner: {what}\n".encode())
             os._exit(exit_code(error))
         raise error
+
+    @staticmethod
+    def _defer(signum: int) -> None:
+        """Deliver ``signum`` to this process again in :data:`DEFER_S` (from a timer thread)."""
+        timer = threading.Timer(DEFER_S, os.kill, (os.getpid(), signum))
+        timer.daemon = True
+        timer.start()
 
 
 def exit_code(error: KeyboardInterrupt) -> int:

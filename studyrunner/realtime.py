@@ -28,15 +28,24 @@ writer its core back (tens of milliseconds on a busy machine: the late ticks of
 issue 11). Following the loop at a lower real-time priority
 (:data:`HELPER_PRIORITY`), no other program can take a writer's core while it
 holds the lock, and the loop itself still comes first.
+
+Work on the loop's thread that has no deadline (a trial's follow-up after its loop
+has ended and the rig is vented: identification after a calibration takes seconds
+of both cores' worth of numpy) runs inside :func:`normal_priority`: a real-time
+thread that computes for seconds would hold a core from everything else at normal
+priority (the guide's screen, the EMG application, on a rig a firmware's host).
 """
 from __future__ import annotations
 
-__all__ = ["request_realtime", "release_realtime", "follow_loop", "RT_PRIORITY", "HELPER_PRIORITY"]
+__all__ = ["request_realtime", "release_realtime", "follow_loop", "normal_priority", "RT_PRIORITY",
+           "HELPER_PRIORITY"]
 
+import contextlib
 import ctypes
 import ctypes.util
 import os
 import resource
+from collections.abc import Iterator
 
 RT_PRIORITY = 20
 """``SCHED_FIFO`` priority asked for (1-99): above every normal program, below
@@ -173,3 +182,28 @@ def release_realtime() -> None:
         libc = _libc()
         if libc is not None and libc.munlockall() == 0:
             _memory_locked = False
+
+
+@contextlib.contextmanager
+def normal_priority() -> Iterator[None]:
+    """Run the block at normal priority when the calling thread is real-time, then put its policy
+    back (see the module docstring); nothing changes for a thread at normal priority. Never raises
+    for the scheduling itself."""
+    try:
+        policy, priority = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    except (OSError, AttributeError):
+        yield
+        return
+    if policy & ~getattr(os, "SCHED_RESET_ON_FORK", 0) not in (os.SCHED_FIFO, os.SCHED_RR):
+        yield
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except OSError:
+        yield
+        return
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, policy, os.sched_param(priority))

@@ -42,6 +42,7 @@ from .emgsync import clock_map_for, strictly_increasing
 from .errors import OperatorAbort, SafetyError, StudyRunnerError, TrialAborted
 from .loop import LoopStats, run_fixed_rate
 from .observer import LiveStatus, RunObserver
+from .realtime import normal_priority
 from .safety import PressureLimiter, SensorWatch
 from .steps import Step
 from .storage.store import SessionStore
@@ -276,11 +277,15 @@ class TrialTick:
 
 
 def run_finalize(finalize: Finalize | None, data: TrialData, end: TrialEnd) -> None:
-    """Run a complete trial's follow-up work; its ``TrialAborted`` turns the trial aborted."""
+    """Run a complete trial's follow-up work; its ``TrialAborted`` turns the trial aborted.
+
+    It runs at normal priority (``realtime.normal_priority``): the loop has ended, nothing in
+    it has a deadline, and identification computes for seconds."""
     if end.status != "complete" or finalize is None:
         return
     try:
-        data.results.update(finalize(data) or {})
+        with normal_priority():
+            data.results.update(finalize(data) or {})
     except TrialAborted as stop:
         end.status, end.reason = "aborted", stop.reason
 

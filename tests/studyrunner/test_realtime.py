@@ -116,6 +116,43 @@ def test_helper_threads_follow_the_loop_below_its_priority_only_when_it_is_real_
     assert _policy_of_a_helper_thread() == (os.SCHED_OTHER, 0)
 
 
+def _policy() -> tuple[int, int]:
+    return os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_getparam(0).sched_priority
+
+
+@pytest.mark.skipif(not _fifo_permitted(), reason="this machine does not permit SCHED_FIFO to this user")
+def test_work_without_a_deadline_runs_at_normal_priority_then_the_loop_is_real_time_again():
+    request_realtime(priority=25)
+    try:
+        with realtime.normal_priority():
+            assert _policy() == (os.SCHED_OTHER, 0)
+        assert _policy() == (os.SCHED_FIFO, 25)
+        with pytest.raises(ValueError), realtime.normal_priority():  # put back when the work fails too
+            raise ValueError("identification failed")
+        assert _policy() == (os.SCHED_FIFO, 25)
+    finally:
+        release_realtime()
+    with realtime.normal_priority():  # a thread at normal priority: nothing changes
+        assert _policy() == (os.SCHED_OTHER, 0)
+    assert _policy() == (os.SCHED_OTHER, 0)
+
+
+@pytest.mark.skipif(not _fifo_permitted(), reason="this machine does not permit SCHED_FIFO to this user")
+def test_a_trials_follow_up_work_runs_at_normal_priority(tmp_path):
+    from studyrunner.trial import TrialEnd, run_finalize
+
+    seen = []
+    data = type("Data", (), {"results": {}})()
+    request_realtime(priority=25)
+    try:
+        run_finalize(lambda _: seen.append(_policy()) or {"done": True}, data, TrialEnd(status="complete"))
+        assert _policy() == (os.SCHED_FIFO, 25)
+    finally:
+        release_realtime()
+    assert seen == [(os.SCHED_OTHER, 0)]
+    assert data.results == {"done": True}
+
+
 def _calibration_protocol(folder: Path) -> Path:
     """protocols/demo.yaml cut to its pressure range and calibration (4 x 8 s loops, 30 s chirp)."""
     protocol = yaml.safe_load((ROOT / "protocols" / "demo.yaml").read_text(encoding="utf-8"))
