@@ -262,11 +262,11 @@ def test_both_study1_sessions_give_figs_4b_4c_and_5b(tmp_path):
         assert (small.rig["actuator"], large.rig["actuator"]) == ("small_pouch", "large_pouch")
         assert small.rig["simulation"] == large.rig["simulation"]  # the same simulated person
         assert small.study_id == large.study_id == STUDY1
-    result = analyze(data, tmp_path / "results", include_simulated=True)
+    result = analyze(data, tmp_path / "results", include_simulated=True, figure_formats=("png",))  # PDFs: elsewhere
     figures = tmp_path / "results" / "figures"
     for stem in (f"{STUDY1}_nrmse_lag_by_pouch", *(f"{STUDY1}_{content}_sub-{pid}" for pid in ("P01", "P02")
                                                      for content in ("chirp_transfer_function", "inverse_filter_bode"))):
-        for suffix in (".csv", ".png", ".pdf"):
+        for suffix in (".csv", ".png"):
             assert (figures / f"{stem}{suffix}") in result.figures, stem + suffix
     pouch = pd.read_csv(figures / f"{STUDY1}_nrmse_lag_by_pouch.csv")
     bars = pouch.loc[pouch["layer"] == "bar"]

@@ -12,8 +12,8 @@ line (``main(["validate", ...])``, ``main(["plan", ...])``: exit 0 or 2, no
 traceback) and, when invalid, through :func:`start_session`, which must
 refuse before any folder exists.
 
-The default run makes ``DEFAULT_EXAMPLES`` cases per strategy (760 in all);
-``-m slow`` (run by CI) makes ``SLOW_EXAMPLES`` more, so CI fuzzes over 3000.
+The default run makes ``DEFAULT_EXAMPLES`` cases per strategy (280 in all);
+``-m slow`` (run by CI) makes ``SLOW_EXAMPLES`` more (issue 11: at least 2000 in CI).
 """
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ CASE_LIMIT_S = 10.0
 DEFAULT_EXAMPLES = {"values": 60, "text": 80, "bytes": 120, "structure": 20}
 """Cases per strategy in the default run (a few seconds; a structure bomb costs up to 0.5 s)."""
 SLOW_EXAMPLES = 2500
-"""Cases of the ``slow`` run (CI runs it): with the default run, over 3000 mutations."""
+"""Cases of the ``slow`` run (CI runs it; issue 11 asks for at least 2000 in CI), 2780 with the default run's."""
 ISSUE_LINE = re.compile(r"^(?P<file>.+?):(?P<line>\d+):(?P<col>\d+): (?P<path_and_message>.+)$")
 """``FILE:LINE:COL: field: message`` (a fuzzed key may hold spaces and colons, so the field is not split off)."""
 FUZZ_SETTINGS = {

@@ -107,7 +107,7 @@ def _check_times_rederive(session: Path) -> None:
 
 
 @pytest.mark.slow  # several seconds of wall-clock time: CI runs it (-m slow)
-@pytest.mark.paced  # a stalled tick fails the calibration: beside one other paced test only (.ci/run)
+@pytest.mark.paced  # a stalled tick fails the calibration: beside other paced tests only (.ci/run)
 def test_short_demo_with_an_lsl_emg_stream_records_like_the_simulated_source(tmp_path):
     simulated, lsl = _record(tmp_path, short=True)
     _check_like_simulated(simulated, lsl)
@@ -115,7 +115,7 @@ def test_short_demo_with_an_lsl_emg_stream_records_like_the_simulated_source(tmp
 
 
 @pytest.mark.slow
-@pytest.mark.paced  # a stalled tick fails the calibration: beside one other paced test only (.ci/run)
+@pytest.mark.paced  # a stalled tick fails the calibration: beside other paced tests only (.ci/run)
 def test_whole_demo_with_an_lsl_emg_stream_records_like_the_simulated_source(tmp_path, tolerate_loop_stalls):
     simulated, lsl = _record(tmp_path, short=False)
     _check_like_simulated(simulated, lsl)

@@ -95,13 +95,13 @@ def assert_same_recordings(simulated: Path, trigno: Path) -> None:
 
 
 @pytest.mark.slow  # several seconds of wall-clock time: CI runs it (-m slow)
-@pytest.mark.paced  # a stalled tick fails the calibration: beside one other paced test only (.ci/run)
+@pytest.mark.paced  # a stalled tick fails the calibration: beside other paced tests only (.ci/run)
 def test_short_demo_with_the_trigno_records_like_the_simulated_source(tmp_path):
     compare_with_simulated(tmp_path, short=True)
 
 
 @pytest.mark.slow
-@pytest.mark.paced  # a stalled tick fails the calibration: beside one other paced test only (.ci/run)
+@pytest.mark.paced  # a stalled tick fails the calibration: beside other paced tests only (.ci/run)
 def test_whole_demo_with_the_trigno_records_like_the_simulated_source(tmp_path, tolerate_loop_stalls):
     compare_with_simulated(tmp_path, short=False)
 

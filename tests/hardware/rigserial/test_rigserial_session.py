@@ -52,7 +52,7 @@ def _trials(session: Path) -> dict[str, dict]:
 
 
 @pytest.mark.slow  # two short sessions, one over the firmware in the loop on the wall clock: CI runs it (-m slow)
-@pytest.mark.wallclock  # a stalled tick fails the calibration: run alone (.ci/run does)
+@pytest.mark.paced  # a stalled tick fails the calibration: beside other paced tests only (.ci/run)
 def test_short_session_over_fil_matches_the_simulated_backend(short_protocol, tmp_path):
     needs_firmware_build()
     fil = _run(short_protocol, tmp_path / "fil", "fil")
@@ -133,7 +133,7 @@ def test_cli_refuses_fil_without_dry_run(short_protocol, tmp_path, capsys):
 
 
 @pytest.mark.slow
-@pytest.mark.wallclock  # a stalled tick fails the calibration: run alone (.ci/run does)
+@pytest.mark.paced  # a stalled tick fails the calibration: beside other paced tests only (.ci/run)
 def test_the_demo_runs_over_the_firmware_in_the_loop_with_zero_frame_errors(tmp_path, tolerate_loop_stalls):
     needs_firmware_build()
     code = main(["run", str(DEMO), "--participant", "P02", "--dry-run", "--yes", "--no-display", "--rig", "fil",
