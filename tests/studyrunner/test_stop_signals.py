@@ -264,17 +264,17 @@ def test_a_signal_that_breaks_an_import_mid_trial_stops_the_session_resumably(tm
 
 
 SIGNAL_IN_AN_IMPORT = '''
-import os, signal, sys, time
+import builtins, sys, time
 sys.path.insert(0, sys.argv[1])
 from studyrunner.errors import StopSignal
 from studyrunner.interrupts import StopSignals
 with StopSignals():
     try:
-        import sends_a_signal_while_imported as module
-        print("imported", module.done, flush=True)
+        import sends_a_signal_while_imported
         time.sleep(5)
         print("not stopped", flush=True)
     except StopSignal as stop:
+        print("module body finished:", getattr(builtins, "module_body_finished", False), flush=True)
         print("stopped", stop.signal_name, flush=True)
 '''
 
@@ -283,8 +283,9 @@ def test_a_signal_inside_an_import_is_raised_once_the_import_has_finished(tmp_pa
     """Raised inside the import machinery a signal is turned into an ImportError or lost ("Exception
     ignored"): it waits until the import is done, then stops the command as usual."""
     (tmp_path / "sends_a_signal_while_imported.py").write_text(
-        "import os, signal\nos.kill(os.getpid(), signal.SIGTERM)\ntotal = sum(range(200_000))\ndone = True\n")
+        "import builtins, os, signal\nos.kill(os.getpid(), signal.SIGTERM)\ntotal = sum(range(200_000))\n"
+        "builtins.module_body_finished = True\n")
     done = subprocess.run([sys.executable, "-c", SIGNAL_IN_AN_IMPORT, str(tmp_path)], capture_output=True,
                           text=True, timeout=60, cwd=Path(__file__).resolve().parents[2], check=False)
-    assert done.stdout.splitlines() == ["imported True", "stopped SIGTERM"], done.stdout + done.stderr
+    assert done.stdout.splitlines() == ["module body finished: True", "stopped SIGTERM"], done.stdout + done.stderr
     assert done.stderr == ""
