@@ -23,8 +23,9 @@ there: raised inside a compiled module's initialisation it becomes
 (a module lock's weakref callback) it is printed as "Exception ignored" and lost, so
 the session would go on. The handler leaves such a signal pending and has it
 delivered again :data:`DEFER_S` later (:meth:`StopSignals._defer`), until it lands
-outside any import; then it raises as usual. (Should one still come out of an import
-as an ImportError, ``studyrunner.errors.interrupt_behind`` finds it there.)
+outside any import, or for at most :data:`DEFER_MAX_S` (an import stuck on a lock must
+not keep Ctrl-C waiting); then it raises as usual. (Should one come out of an import as an
+ImportError, ``studyrunner.errors.interrupt_behind`` finds it there.)
 """
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ __all__ = ["STOP_SIGNALS", "StopSignals", "exit_code"]
 import os
 import signal
 import threading
+import time
 from types import FrameType
 
 from .errors import StopSignal
@@ -40,6 +42,8 @@ from .errors import StopSignal
 STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 DEFER_S = 0.01
 """How long a signal that arrived inside an import waits before it is delivered again."""
+DEFER_MAX_S = 2.0
+"""Longest a signal waits for an import to finish (an import stuck on a lock): then it is raised there."""
 _MAX_FRAMES = 500
 
 
@@ -69,6 +73,7 @@ class StopSignals:
         self.received: signal.Signals | None = None
         self.immediate = immediate
         self._previous: dict[signal.Signals, object] = {}
+        self._deferred_since: float | None = None
 
     def raise_from_now(self) -> None:
         """From now on the first signal raises (work has begun that must be closed down)."""
@@ -87,8 +92,12 @@ class StopSignals:
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         if not self.immediate and _inside_import(frame):
-            self._defer(signum)
-            return
+            now = time.monotonic()
+            if self._deferred_since is None:
+                self._deferred_since = now
+            if now - self._deferred_since < DEFER_MAX_S:
+                self._defer(signum)
+                return
         for sig in STOP_SIGNALS:  # from now on the kernel drops them: nothing interrupts the close-down
             signal.signal(sig, signal.SIG_IGN)
         self.received = signal.Signals(signum)

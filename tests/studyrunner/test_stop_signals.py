@@ -289,3 +289,16 @@ def test_a_signal_inside_an_import_is_raised_once_the_import_has_finished(tmp_pa
                           text=True, timeout=60, cwd=Path(__file__).resolve().parents[2], check=False)
     assert done.stdout.splitlines() == ["module body finished: True", "stopped SIGTERM"], done.stdout + done.stderr
     assert done.stderr == ""
+
+
+def test_a_signal_waits_for_an_import_stuck_for_two_seconds_at_most(tmp_path):
+    """An import that does not finish (stuck on a lock) must not keep the stop waiting: after
+    DEFER_MAX_S the signal is raised inside it."""
+    (tmp_path / "sends_a_signal_while_imported.py").write_text(
+        "import builtins, os, signal, time\nos.kill(os.getpid(), signal.SIGTERM)\n"
+        "for _ in range(100):\n    time.sleep(0.1)\nbuiltins.module_body_finished = True\n")
+    started = time.monotonic()
+    done = subprocess.run([sys.executable, "-c", SIGNAL_IN_AN_IMPORT, str(tmp_path)], capture_output=True,
+                          text=True, timeout=60, cwd=Path(__file__).resolve().parents[2], check=False)
+    assert done.stdout.splitlines() == ["module body finished: False", "stopped SIGTERM"], done.stdout + done.stderr
+    assert time.monotonic() - started < 8.0  # the module body alone takes 10 s
