@@ -166,16 +166,23 @@ def _calibration_protocol(folder: Path) -> Path:
 @pytest.mark.slow
 @pytest.mark.exclusive  # it keeps both cores busy on purpose: run alone, not beside other tests
 def test_a_realtime_calibration_on_a_machine_kept_busy_identifies_its_models(tmp_path, children):
+    """The issue's session had 44 late ticks under the burners' load. A virtual machine's host
+    also stalls the whole guest now and then (steal time: one 106 ms gap in a CI rehearsal),
+    which no scheduling inside the guest avoids; so a session refused for exactly one gap runs
+    once more, and that second session must identify its models."""
     protocol = _calibration_protocol(tmp_path)
     burners = [children.spawn(BURNER, BURN_S) for _ in range(2)]  # both cores busy, as in the issue
-    done = subprocess.run(
-        [sys.executable, "-m", "studyrunner", "run", str(protocol), "--participant", "P01", "--dry-run",
-         "--realtime", "--no-display", "--data", str(tmp_path / "data")],
-        capture_output=True, text=True, timeout=BURN_S - 30,
-    )
+    for attempt, data in enumerate((tmp_path / "data", tmp_path / "data_again")):
+        done = subprocess.run(
+            [sys.executable, "-m", "studyrunner", "run", str(protocol), "--participant", "P01", "--dry-run",
+             "--realtime", "--no-display", "--data", str(data)],
+            capture_output=True, text=True, timeout=BURN_S / 2 - 30,
+        )
+        if done.returncode == 0 or attempt == 1 or "recording: 1 gap(s) in the sampling" not in done.stderr:
+            break
     assert all(burner.poll() is None for burner in burners)  # the load lasted the whole session
     assert done.returncode == 0, done.stderr
-    session = next((tmp_path / "data").glob("loaded_calibration/sub-P01/ses-*"))
+    session = next(data.glob("loaded_calibration/sub-P01/ses-*"))
     manifest = json.loads((session / "session.json").read_text(encoding="utf-8"))
     assert manifest["status"] == "complete"
     assert manifest["models_file"] == "models/models.json"
