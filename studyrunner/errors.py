@@ -1,7 +1,9 @@
 """Error tree of the studyrunner package."""
 from __future__ import annotations
 
-__all__ = ["OPERATOR_ABORT", "StudyRunnerError", "PlanError", "SessionStoreError", "SessionExistsError", "OutputRefusedError", "ParticipantInfoInputError", "TrialAborted", "OperatorAbort", "SafetyError", "LoopError", "StopSignal", "stop_reason", "interrupt_behind"]
+from collections.abc import Iterator
+
+__all__ = ["OPERATOR_ABORT", "StudyRunnerError", "PlanError", "SessionStoreError", "SessionExistsError", "OutputRefusedError", "ParticipantInfoInputError", "TrialAborted", "OperatorAbort", "SafetyError", "LoopError", "StopSignal", "stop_reason", "error_chain", "interrupt_behind"]
 
 
 class StudyRunnerError(RuntimeError):
@@ -79,19 +81,22 @@ def stop_reason(error: KeyboardInterrupt) -> str:
     return OPERATOR_ABORT
 
 
+def error_chain(error: BaseException | None) -> Iterator[BaseException]:
+    """``error``, then its cause (or, without one, its context), and so on; each error once."""
+    seen: set[int] = set()
+    while error is not None and id(error) not in seen:
+        seen.add(id(error))
+        yield error
+        error = error.__cause__ or error.__context__
+
+
 def interrupt_behind(error: BaseException | None) -> KeyboardInterrupt | None:
     """The Ctrl-C or stop signal that ``error`` stands for, None when it stands for none.
 
     A KeyboardInterrupt (a :class:`StopSignal` too) is itself. A signal that lands while a
     compiled module initialises (scipy's pybind11 modules, imported on first use) does not come
     out as itself: pybind11 turns it into ``ImportError: initialization failed`` with the
-    interrupt as its ``__cause__``. Such an error is the interrupt, found along the chain of
-    causes and contexts, so the command stops the way the signal asks and prints no traceback.
+    interrupt as its ``__cause__``. Such an error is the interrupt, found along
+    :func:`error_chain`, so the command stops the way the signal asks and prints no traceback.
     """
-    seen: set[int] = set()
-    while error is not None and id(error) not in seen:
-        if isinstance(error, KeyboardInterrupt):
-            return error
-        seen.add(id(error))
-        error = error.__cause__ or error.__context__
-    return None
+    return next((e for e in error_chain(error) if isinstance(e, KeyboardInterrupt)), None)

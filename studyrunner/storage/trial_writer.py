@@ -21,7 +21,7 @@ from data_schema.channels import EMG_TIME_COLUMNS, EMG_TIME_UNITS, EMG_UNIT, KIN
 from data_schema.layout import EMG_FILE, KIN_FILE, SIDECAR_FILE, timestamp_iso
 from data_schema.session import PlannedTrial, TrialSidecar
 
-from ..errors import SessionStoreError, TrialAborted, interrupt_behind, stop_reason
+from ..errors import SessionStoreError, TrialAborted, error_chain, interrupt_behind, stop_reason
 from .fileio import atomic_write_bytes, sha256_file
 from .streams import StreamWriter
 
@@ -81,13 +81,7 @@ def abort_reason(error: BaseException | None) -> str:
 
 def _os_errno(error: BaseException) -> int | None:
     """The errno of the first OSError in ``error``'s chain of causes (None when there is none)."""
-    seen = set()
-    while error is not None and id(error) not in seen:
-        seen.add(id(error))
-        if isinstance(error, OSError) and error.errno:
-            return error.errno
-        error = error.__cause__ or error.__context__
-    return None
+    return next((e.errno for e in error_chain(error) if isinstance(e, OSError) and e.errno), None)
 
 
 class TrialWriter:

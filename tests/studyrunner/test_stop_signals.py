@@ -128,20 +128,28 @@ def test_ctrl_c_while_starting_prints_one_line(tmp_path, marker, delay_s):
     assert proc.stderr().splitlines() == ["studyrunner: interrupted"]
 
 
-def test_exception_mid_trial_vents_and_is_resumable(tmp_path, monkeypatch, capsys):
+def _rig_read_raises(monkeypatch, n: int, error) -> dict[str, int]:
+    """The simulated rig's ``n``-th read raises ``error()``; returns the read counter."""
     from hardware.sim import SimulatedRig
 
     read, calls = SimulatedRig.read, {"n": 0}
 
     def failing_read(self, timeout_s=None):
         calls["n"] += 1
-        if calls["n"] == 500:
-            raise RuntimeError("a bug in the middle of a trial")
+        if calls["n"] == n:
+            raise error()
         return read(self, timeout_s)
 
+    monkeypatch.setattr(SimulatedRig, "read", failing_read)
+    return calls
+
+
+def test_exception_mid_trial_vents_and_is_resumable(tmp_path, monkeypatch, capsys):
+    from hardware.sim import SimulatedRig
+
+    calls = _rig_read_raises(monkeypatch, 500, lambda: RuntimeError("a bug in the middle of a trial"))
     vents = []
     vent = SimulatedRig.vent
-    monkeypatch.setattr(SimulatedRig, "read", failing_read)
     monkeypatch.setattr(SimulatedRig, "vent", lambda self: (vents.append(calls["n"]), vent(self))[1])
     protocol = write_protocol(tmp_path, [PRESSURE, SHORT_REST])
     code = main(["run", str(protocol), "--participant", "E01", "--dry-run", "--no-display",
@@ -237,17 +245,7 @@ def test_a_signal_that_breaks_an_import_while_a_command_starts_is_that_signal(tm
 
 
 def test_a_signal_that_breaks_an_import_mid_trial_stops_the_session_resumably(tmp_path, monkeypatch, capsys):
-    from hardware.sim import SimulatedRig
-
-    read, calls = SimulatedRig.read, {"n": 0}
-
-    def read_then_signal(self, timeout_s=None):
-        calls["n"] += 1
-        if calls["n"] == 300:
-            raise _broken_import("SIGHUP")
-        return read(self, timeout_s)
-
-    monkeypatch.setattr(SimulatedRig, "read", read_then_signal)
+    _rig_read_raises(monkeypatch, 300, lambda: _broken_import("SIGHUP"))
     protocol = write_protocol(tmp_path, [PRESSURE, SHORT_REST])
     code = main(["run", str(protocol), "--participant", "E02", "--dry-run", "--no-display",
                  "--data", str(tmp_path / "data")])
@@ -279,14 +277,20 @@ with StopSignals():
 '''
 
 
+def _import_sending_a_signal(folder: Path, rest_of_body: str) -> subprocess.CompletedProcess:
+    """Run SIGNAL_IN_AN_IMPORT on a module whose body sends SIGTERM, runs ``rest_of_body``, then
+    marks that it finished."""
+    (folder / "sends_a_signal_while_imported.py").write_text(
+        "import builtins, os, signal\nos.kill(os.getpid(), signal.SIGTERM)\n" + rest_of_body
+        + "builtins.module_body_finished = True\n")
+    return subprocess.run([sys.executable, "-c", SIGNAL_IN_AN_IMPORT, str(folder)], capture_output=True,
+                          text=True, timeout=60, cwd=Path(__file__).resolve().parents[2], check=False)
+
+
 def test_a_signal_inside_an_import_is_raised_once_the_import_has_finished(tmp_path):
     """Raised inside the import machinery a signal is turned into an ImportError or lost ("Exception
     ignored"): it waits until the import is done, then stops the command as usual."""
-    (tmp_path / "sends_a_signal_while_imported.py").write_text(
-        "import builtins, os, signal\nos.kill(os.getpid(), signal.SIGTERM)\ntotal = sum(range(200_000))\n"
-        "builtins.module_body_finished = True\n")
-    done = subprocess.run([sys.executable, "-c", SIGNAL_IN_AN_IMPORT, str(tmp_path)], capture_output=True,
-                          text=True, timeout=60, cwd=Path(__file__).resolve().parents[2], check=False)
+    done = _import_sending_a_signal(tmp_path, "total = sum(range(200_000))\n")
     assert done.stdout.splitlines() == ["module body finished: True", "stopped SIGTERM"], done.stdout + done.stderr
     assert done.stderr == ""
 
@@ -294,11 +298,7 @@ def test_a_signal_inside_an_import_is_raised_once_the_import_has_finished(tmp_pa
 def test_a_signal_waits_for_an_import_stuck_for_two_seconds_at_most(tmp_path):
     """An import that does not finish (stuck on a lock) must not keep the stop waiting: after
     DEFER_MAX_S the signal is raised inside it."""
-    (tmp_path / "sends_a_signal_while_imported.py").write_text(
-        "import builtins, os, signal, time\nos.kill(os.getpid(), signal.SIGTERM)\n"
-        "for _ in range(100):\n    time.sleep(0.1)\nbuiltins.module_body_finished = True\n")
     started = time.monotonic()
-    done = subprocess.run([sys.executable, "-c", SIGNAL_IN_AN_IMPORT, str(tmp_path)], capture_output=True,
-                          text=True, timeout=60, cwd=Path(__file__).resolve().parents[2], check=False)
+    done = _import_sending_a_signal(tmp_path, "import time\nfor _ in range(100):\n    time.sleep(0.1)\n")
     assert done.stdout.splitlines() == ["module body finished: False", "stopped SIGTERM"], done.stdout + done.stderr
     assert time.monotonic() - started < 8.0  # the module body alone takes 10 s
