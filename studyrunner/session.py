@@ -315,12 +315,7 @@ class _SessionExecution:
     def _stopped(self, error: BaseException) -> SessionOutcome:
         """Close the session down after ``error``; the outcome says why (SystemExit & co. re-raised)."""
         error = interrupt_behind(error) or error  # an import a signal broke stands for the signal
-        if isinstance(error, TrialAborted):
-            reason = error.reason
-        elif isinstance(error, KeyboardInterrupt):
-            reason = stop_reason(error)
-        else:
-            reason = abort_reason(error)
+        reason = abort_reason(error)
         if not isinstance(error, TrialAborted):
             details = {"traceback": traceback.format_exception(error)} if isinstance(error, Exception) else {}
             try:
