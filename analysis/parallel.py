@@ -11,13 +11,17 @@ Workers are forked from this process where the platform allows it and no other t
 method is used, which is safe with threads but imports the analysis once more, and, as always
 with those methods, re-imports the main module: a script that calls ``analyze`` with
 ``jobs > 1`` while other threads run needs the ``if __name__ == "__main__":`` guard.
+
+A worker ends quietly on a stop signal (:func:`quiet_worker`): Ctrl-C in a terminal reaches every
+process of the command, and the command, not each worker, says that it stopped.
 """
 from __future__ import annotations
 
-__all__ = ["default_jobs", "resolve_jobs", "worker_pool", "InProcess"]
+__all__ = ["default_jobs", "resolve_jobs", "worker_pool", "quiet_worker", "InProcess"]
 
 import multiprocessing
 import os
+import signal
 import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
@@ -67,6 +71,25 @@ class _LazyFuture(Future):
         return super().result(timeout)
 
 
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+"""The signals a worker leaves to the system's default action (end the process, print nothing)."""
+
+
+def quiet_worker() -> None:
+    """Initializer of every worker process: the stop signals end it as they end any program.
+
+    A forked worker inherits the parent's Python handlers (Python's own for SIGINT, the command
+    line's for SIGTERM and SIGHUP, :mod:`studyrunner.interrupts`). A terminal's Ctrl-C goes to
+    the whole process group, so every idle worker raised KeyboardInterrupt in its queue read
+    and printed a traceback under the command's one-line "interrupted". The parent stops the
+    work (its pool sees the workers gone) and reports it.
+    """
+    for name in STOP_SIGNALS:
+        number = getattr(signal, name, None)
+        if number is not None:
+            signal.signal(number, signal.SIG_DFL)
+
+
 def _context() -> multiprocessing.context.BaseContext:
     methods = multiprocessing.get_all_start_methods()
     if "fork" in methods and threading.active_count() == 1:
@@ -84,7 +107,7 @@ def worker_pool(jobs: int) -> Iterator[Executor]:
     if jobs <= 1:
         yield InProcess()
         return
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=_context())
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=_context(), initializer=quiet_worker)
     try:
         yield pool
     finally:

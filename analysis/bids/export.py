@@ -33,6 +33,7 @@ from data_schema.layout import MANIFEST_FILE
 from data_schema.session import SessionManifest
 
 from ..errors import BidsExportError, NoSessionsError, StreamError
+from ..parallel import quiet_worker
 from ..sessions import find_session_dirs
 from .dataset import write_dataset_files
 from .session_export import SessionExport, export_session
@@ -157,7 +158,7 @@ def _export_all(folders: list[Path], data_dir: Path, out_dir: Path, workers: int
         for k, folder in enumerate(folders, 1):
             done(k, folder, _export_or_error(folder, data_dir, out_dir))
         return exported
-    with ProcessPoolExecutor(max_workers=count) as pool:
+    with ProcessPoolExecutor(max_workers=count, initializer=quiet_worker) as pool:
         futures = [pool.submit(_export_or_error, folder, data_dir, out_dir) for folder in folders]
         for k, (folder, future) in enumerate(zip(folders, futures, strict=True), 1):
             done(k, folder, future.result())
