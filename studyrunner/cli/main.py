@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from studyrunner.errors import interrupt_behind
 from studyrunner.interrupts import StopSignals, exit_code
@@ -61,7 +62,7 @@ def build_parser(argv: Sequence[str] | None = None, *, every_command: bool = Fal
 
     from studyrunner.cli._registry import COMMANDS
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="studyrunner",
         description="Run soft-exosuit user studies from YAML protocols, on the rig or a simulated participant.",
         epilog=_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -76,7 +77,33 @@ def build_parser(argv: Sequence[str] | None = None, *, every_command: bool = Fal
             module = importlib.import_module(f"studyrunner.cli.{command.module}")
             module.add_arguments(p)
             p.set_defaults(_run=module.run)
+    parser.commands = dict(sub.choices)
     return parser
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a usage mistake as one line on stderr (exit code 2), naming where the usage is.
+
+    argparse prints the whole usage block first; a mistyped option among a session's commands
+    should read like every other user error. The subcommands' parsers are of this class too
+    (``add_subparsers`` makes its parsers with the parent's class).
+    """
+
+    def __init__(self, *args, **kwargs) -> None:  # noqa: ANN002, ANN003 - argparse's own signature
+        super().__init__(*args, **kwargs)
+        self.commands: dict[str, argparse.ArgumentParser] = {}
+        """The command parsers by name (set on the top-level parser by :func:`build_parser`)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USER_ERROR, f"{self.prog}: error: {message} (usage: {self.prog} --help)\n")
+
+    def parse_args(self, args=None, namespace=None):  # noqa: ANN001 - argparse's own signature
+        """As argparse's, but an unknown argument is reported by the command it was given to."""
+        parsed, extra = self.parse_known_args(args, namespace)
+        if extra:
+            where = self.commands.get(getattr(parsed, "command", None) or "", self)
+            where.error(f"unrecognized arguments: {' '.join(extra)}")
+        return parsed
 
 
 def user_errors() -> tuple[type[Exception], ...]:

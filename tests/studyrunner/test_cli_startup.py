@@ -95,3 +95,22 @@ def test_every_parser_builds_together():
     parser = build_parser([], every_command=True)
     args = parser.parse_args(["plan", "x.yaml", "--participant", "P01"])
     assert args.participant == "P01"
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["plan"], "the following arguments are required: FILE, --participant"),
+    (["validate", "p.yaml", "--no-such-option"], "unrecognized arguments: --no-such-option"),
+    (["nosuch"], "invalid choice: 'nosuch'"),
+    (["analyze", "data", "--out", "r", "--jobs", "two"], "argument --jobs: invalid int value: 'two'"),
+])
+def test_a_usage_mistake_is_one_line_on_stderr_with_exit_code_2(argv, needle, capsys):
+    with pytest.raises(SystemExit) as stopped:
+        main(argv)
+    assert stopped.value.code == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    lines = captured.err.splitlines()
+    assert len(lines) == 1, captured.err
+    command = "studyrunner" if argv[0] == "nosuch" else f"studyrunner {argv[0]}"
+    assert lines[0].startswith(f"{command}: error: ") and needle in lines[0]
+    assert lines[0].endswith(f"(usage: {command} --help)")

@@ -124,7 +124,9 @@ def test_ctrl_c_while_starting_prints_one_line(tmp_path, marker, delay_s):
     time.sleep(delay_s)
     proc.send(signal.SIGINT)
     assert shell_status(proc.wait()) == 130, proc.stdout() + proc.stderr()
-    assert not (tmp_path / "data").exists()          # still starting: no session yet
+    # still starting: no session yet (the data folder itself may be made just before the signal
+    # lands: one that arrived inside an import is delivered when the import is over)
+    assert not list((tmp_path / "data").rglob("session.json"))
     assert proc.stderr().splitlines() == ["studyrunner: interrupted"]
 
 
