@@ -62,9 +62,24 @@ def load_session(session_dir: Path):
 def make_rig(pid: str, clock: SimClock, args) -> SimulatedRig:
     rig = SimulatedRig(participant_id=pid, seed=0, actuator="small_pouch", springs=True,
                        time_source=clock.now, emg_channels=["FCR"])
-    if args.flow_tau_s is not None:
-        rig.actuator = replace(rig.actuator, flow_time_constant_s=args.flow_tau_s)
+    if args.flow_tau_s is not None or args.coupling_tau_s is not None:
+        act = rig.actuator
+        rig.actuator = replace(act, flow_time_constant_s=args.flow_tau_s or act.flow_time_constant_s,
+                               coupling_time_constant_s=args.coupling_tau_s or act.coupling_time_constant_s)
         rig._build_engine(0.001, rig.options["neural_step_s"])
+    if args.person:
+        scales = {k: float(v) for k, v in (item.split("=") for item in args.person)}
+        rig.participant = replace(rig.participant, **{k: getattr(rig.participant, k) * v for k, v in scales.items()})
+        rig._build_engine(0.001, rig.options["neural_step_s"])
+    if args.k_floor is not None:
+        ctrl, adapt = rig._controller, rig._controller._adapt
+        floor = args.k_floor * ctrl.k_hat / (1.0 + rig.participant.internal_model_error)
+
+        def floored(e, x, v):
+            adapt(e, x, v)
+            ctrl.k_hat = max(ctrl.k_hat, floor)
+
+        ctrl._adapt = floored
     if args.tremor_nm > 0:
         _add_tremor(rig, args.tremor_nm)
     return rig
@@ -97,6 +112,7 @@ def run_trial(rig: SimulatedRig, clock: SimClock, law, speed: float, duration_s:
     t0 = clock.now()
     law.reset()
     rows = []
+    u_prev = 0.0
     for i in range(int(duration_s * RATE_HZ)):
         t = i / RATE_HZ
         target = triangle_deg(t, AMP_DEG, speed)
@@ -106,6 +122,10 @@ def run_trial(rig: SimulatedRig, clock: SimClock, law, speed: float, duration_s:
         u = law.step(theta_seen, target, t)
         if args.deadband_kpa > 0 and abs(u) < args.deadband_kpa:
             u = 0.0
+        if args.slew_kpa_s is not None:
+            step = args.slew_kpa_s / RATE_HZ
+            u = u_prev + min(max(u - u_prev, -step), step)
+        u_prev = u
         rig.command(u)
         st = rig.state
         rows.append((t, target, s.theta_deg, st["theta_deg"], st["omega_dps"], u, st["tau_actuator_nm"],
@@ -175,6 +195,10 @@ def main() -> None:
     ap.add_argument("--angle-noise-deg", type=float, default=0.0)
     ap.add_argument("--deadband-kpa", type=float, default=0.0)
     ap.add_argument("--flow-tau-s", type=float, default=None)
+    ap.add_argument("--coupling-tau-s", type=float, default=None)
+    ap.add_argument("--slew-kpa-s", type=float, default=None, help="rate limit of the pressure command (kPa/s)")
+    ap.add_argument("--person", nargs="*", default=[], help="FIELD=SCALE: a participant parameter times SCALE")
+    ap.add_argument("--k-floor", type=float, default=None, help="learned stiffness kept above this fraction of the true load")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     pid, models, u_range = load_session(args.session)
