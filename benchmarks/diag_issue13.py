@@ -21,7 +21,11 @@ the last trial of each condition is measured after the 10 % start transient, as
 What-ifs (diagnostic only, the simulator is not changed): ``--tremor-nm`` adds a
 narrow-band 8-12 Hz torque to the person's command (physiological tremor),
 ``--angle-noise-deg`` white noise on the angle the law sees, ``--deadband-kpa`` a
-regulator deadband on the command, ``--flow-tau-s`` another air-flow time constant.
+regulator deadband on the command, ``--flow-tau-s`` and ``--coupling-tau-s`` other time constants of
+the air flow and the soft coupling, ``--slew-kpa-s`` a rate limit on the pressure command,
+``--person FIELD=SCALE ...`` a participant parameter scaled (the person's controller is rebuilt), and
+``--k-floor F`` the person's learned stiffness kept above F times the true load. A changed chain is
+not re-identified: the session's models stay, so only the static law's numbers stay meaningful.
 
     python benchmarks/diag_issue13.py SESSION_DIR [--trials 2] [--speeds 8 40 80 120]
 """
