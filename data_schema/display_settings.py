@@ -14,12 +14,15 @@ The refresh rate itself stays ``rig.display_rate_hz``.
 """
 from __future__ import annotations
 
-__all__ = ["Color", "DisplayTexts", "DisplaySettings", "DisplayTiming", "TIME_LEFT_FIELD"]
+__all__ = ["Color", "DisplayTexts", "DisplaySettings", "DisplayTiming", "TIME_LEFT_FIELD", "COUNTDOWN_KINDS"]
 
 import string
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+COUNTDOWN_KINDS = ("assisted_tracking", "target_reaching")
+"""The block kinds whose trials start after ``DisplaySettings.countdown_s`` (when a guide is shown)."""
 
 Color = Annotated[str, Field(pattern=r"^#[0-9A-Fa-f]{6}$")]
 """A colour as ``#RRGGBB``."""

@@ -31,13 +31,11 @@ import time
 from array import array
 from dataclasses import replace
 
-from data_schema.display_settings import DisplaySettings, DisplayTiming
+from data_schema.display_settings import COUNTDOWN_KINDS, DisplaySettings, DisplayTiming
 from data_schema.rig import ParticipantTask
 
 from .guide_screen import GuideState, Screen, countdown_screen, rest_screen, trial_screen
 
-COUNTDOWN_KINDS = ("assisted_tracking", "target_reaching")
-"""Trials that start after the protocol's ``display.countdown_s`` countdown (when a guide is shown)."""
 _READY_WAIT_S = 15.0
 """How long opening the guide waits for its first frame (its start-up imports matplotlib and Tk)."""
 _RESULT_WAIT_S = 0.5

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from data_schema.display_settings import COUNTDOWN_KINDS
 from data_schema.layout import PARTICIPANT_ID_RULE, is_participant_id
 from data_schema.protocol import (
     DEFAULT_S3_INVERSE,
@@ -363,8 +364,13 @@ def _targets_text(targets: list[float] | None) -> str:
     return f"{len(targets)}: " + " ".join(f"{t:g}" for t in targets)
 
 
-def format_plan_table(plan: Plan) -> str:
-    """The plan as a fixed-width text table with a header and the total planned time."""
+def format_plan_table(plan: Plan, *, countdown_s: float = 0.0) -> str:
+    """The plan as a fixed-width text table with a header and the total planned time.
+
+    ``countdown_s``: the protocol's ``display.countdown_s``; the last line then also says what
+    the guide's countdowns before the tracking and reaching trials add (they run only when the
+    guide is shown, so the planned time leaves them out).
+    """
     header = ("#", "block", "kind", "condition", "parameter", "rep", "duration_s", "rest_s", "targets_deg")
     body = [
         (
@@ -395,4 +401,10 @@ def format_plan_table(plan: Plan) -> str:
         f"{len(plan.trials)} trials, total planned time {total:.1f} s ({minutes} min {seconds:02d} s; "
         "reaching and pressure-range times are upper bounds, operator waits not counted)",
     ]
+    counted = sum(1 for t in plan.trials if t.kind in COUNTDOWN_KINDS)
+    if countdown_s > 0 and counted:
+        extra = counted * countdown_s
+        minutes, seconds = divmod(round(total + extra), 60)
+        lines.append(f"with the participant's guide: {counted} countdowns of {countdown_s:g} s add {extra:.1f} s "
+                     f"({minutes} min {seconds:02d} s in all)")
     return "\n".join(lines)

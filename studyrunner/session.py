@@ -114,7 +114,8 @@ def start_session(protocol_path: str | Path, participant_id: str, options: RunOp
             store.update(rig=rig_info, emg=protocol.emg.model_dump(mode="json") if protocol.emg else None,
                          controller=protocol.controller.model_dump(mode="json"), participant_info=info)
             store.log_event("participant_info", "participant metadata recorded", sources=info_sources)
-            options.observer.message(format_plan_table(plan))
+            guide_countdown_s = protocol.display.countdown_s if options.display else 0.0  # the guide may still fail to open
+            options.observer.message(format_plan_table(plan, countdown_s=guide_countdown_s))
             options.observer.message(
                 f"Session {store.path} ({'SIMULATED' if simulated else 'rig'}): {len(plan.trials)} trials, "
                 f"planned {plan.total_duration_s / 60:.1f} min, seed {plan.seed}"

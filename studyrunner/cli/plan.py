@@ -21,5 +21,5 @@ def run(args: argparse.Namespace) -> int:
     loaded = load_protocol(args.file)
     plan = plan_session(loaded.protocol, args.participant, enrolment=args.enrolment,
                         protocol_sha256=loaded.sha256)
-    print(plan.to_json() if args.json else format_plan_table(plan))
+    print(plan.to_json() if args.json else format_plan_table(plan, countdown_s=loaded.protocol.display.countdown_s))
     return 0

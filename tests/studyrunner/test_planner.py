@@ -456,3 +456,16 @@ def test_planner_produces_exactly_the_trials_the_protocol_asks_for(data, partici
                     assert len([k for k, _ in itertools.groupby(targets)]) == n
     assert plan.total_duration_s == pytest.approx(
         sum(t.planned_duration_s + t.details.get("rest_after_s", 0.0) for t in plan.trials))
+
+
+def test_the_plan_table_adds_the_guides_countdowns_to_the_planned_time():
+    plan = plan_file(STUDY2, "P01")
+    counted = [t for t in plan.trials if t.kind in ("assisted_tracking", "target_reaching")]
+    assert counted and len(counted) < len(plan.trials)  # the calibration, MVC and pressure range have none
+    last = format_plan_table(plan, countdown_s=2.5).splitlines()[-1]
+    total = plan.total_duration_s + 2.5 * len(counted)
+    minutes, seconds = divmod(round(total), 60)
+    assert last == (f"with the participant's guide: {len(counted)} countdowns of 2.5 s add "
+                    f"{2.5 * len(counted):.1f} s ({minutes} min {seconds:02d} s in all)")
+    without = format_plan_table(plan)
+    assert "countdowns" not in without and format_plan_table(plan, countdown_s=0.0) == without
