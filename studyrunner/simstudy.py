@@ -14,14 +14,18 @@ from __future__ import annotations
 
 __all__ = ["ParticipantRun", "default_jobs", "simulate_sessions", "simulated_participants"]
 
+import contextlib
 import multiprocessing
 import os
+import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from .errors import StudyRunnerError
 
@@ -35,7 +39,8 @@ class ParticipantRun:
 
     participant_id: str
     status: str
-    """``complete``, ``aborted`` (with ``reason``) or ``failed`` (the worker raised)."""
+    """``complete``, ``aborted`` (with ``reason``), ``failed`` (the worker raised) or ``not started``
+    (the study stopped before a worker began it)."""
     reason: str | None
     path: str | None
     wall_s: float
@@ -73,14 +78,54 @@ def _dry_run(protocol: str, participant_id: str, data_dir: str) -> ParticipantRu
                           time.perf_counter() - started, interrupted=outcome.interrupted)
 
 
+_STOP: Any = None
+"""In a worker: the parent's "stop" event (a ``multiprocessing`` Event), set when the study stops."""
+_STOPPED = False
+"""In a worker: a session this worker ran was interrupted; it starts no other."""
+
+
+def _worker_start(stop: Any) -> None:
+    global _STOP, _STOPPED
+    _STOP, _STOPPED = stop, False
+
+
+def _not_started(participant_id: str) -> ParticipantRun:
+    return ParticipantRun(participant_id, "not started", "the study was stopped before this participant began",
+                          None, 0.0, interrupted=True)
+
+
 def _participant(protocols: tuple[str, ...], participant_id: str, data_dir: str) -> list[ParticipantRun]:
-    """One participant's sessions, one per protocol in order; none after one that was interrupted."""
-    runs = []
+    """One participant's sessions, one per protocol in order; none after one that was interrupted.
+
+    A worker whose session was interrupted (Ctrl-C reaches every process of the command) starts
+    no further participant, nor does any worker once the parent has stopped the study
+    (``_STOP``): a process pool hands the next participant to a worker before the parent
+    knows, so cancelling what has not been handed out is not enough.
+    """
+    global _STOPPED
+    in_worker = _STOP is not None  # this process (jobs=1) stops through its own KeyboardInterrupt
+    runs: list[ParticipantRun] = []
     for protocol in protocols:
+        if in_worker and (_STOPPED or _STOP.is_set()):
+            return runs or [_not_started(participant_id)]
         runs.append(_dry_run(protocol, participant_id, data_dir))
         if runs[-1].interrupted:
+            _STOPPED = in_worker
             break
     return runs
+
+
+def _interrupt_workers(pool: ProcessPoolExecutor) -> None:
+    """SIGINT to every live worker: their sessions stop as on Ctrl-C (vented, resumable).
+
+    For a stop that reached this process alone (``kill -TERM``, a closed terminal's SIGHUP to
+    the parent only); after a terminal's Ctrl-C the workers already have it and ignore a second.
+    The pool's processes are not public API: without them the running sessions finish first.
+    """
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        if process.is_alive() and process.pid is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(process.pid, signal.SIGINT)
 
 
 def _context() -> multiprocessing.context.BaseContext:
@@ -134,13 +179,21 @@ def simulate_sessions(protocols: Path | Sequence[Path], participants: list[str],
         for call in args:
             finished(_participant(*call))
     else:
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(participants)), mp_context=_context())
+        context = _context()
+        stop = context.Event()
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(participants)), mp_context=context,
+                                   initializer=_worker_start, initargs=(stop,))
         try:
             pending = {pool.submit(_participant, *call) for call in args}
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
                     finished(future.result())
-        finally:  # on Ctrl-C or a worker's failure the participants not started yet never start
+        except BaseException:  # Ctrl-C, a stop signal or a worker's failure: the participants not started never start
+            stop.set()
+            if isinstance(sys.exc_info()[1], KeyboardInterrupt):
+                _interrupt_workers(pool)
+            raise
+        finally:
             pool.shutdown(wait=True, cancel_futures=True)
     return [run for pid in participants for run in runs[pid]]

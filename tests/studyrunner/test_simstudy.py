@@ -146,3 +146,70 @@ def test_an_interrupted_session_stops_the_participant_and_the_study(tmp_path, mo
     with pytest.raises(KeyboardInterrupt):
         simulate_sessions([first, second, third], simulated_participants(3), tmp_path / "data", jobs=1)
     assert calls == [("short", "SIM01"), ("second", "SIM01")]
+
+
+def _forking(monkeypatch):
+    """Workers forked from this process, so they run the test's patched ``_dry_run``."""
+    import multiprocessing
+
+    import studyrunner.simstudy as simstudy
+
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("needs the fork start method (POSIX) to run a patched dry run in the workers")
+    monkeypatch.setattr(simstudy, "_context", lambda: multiprocessing.get_context("fork"))
+    return simstudy
+
+
+def test_after_an_interrupted_session_no_queued_participant_starts(tmp_path, monkeypatch):
+    # The pool hands SIM03 to a worker before the parent has seen SIM01's interrupt; it must not start.
+    import time
+
+    simstudy = _forking(monkeypatch)
+
+    def dry_run(protocol, pid, data_dir):
+        (tmp_path / f"{pid}.started").touch()
+        if pid == "SIM01":
+            time.sleep(0.3)
+            return simstudy.ParticipantRun(pid, "aborted", "operator abort (Ctrl-C)", None, 0.3, interrupted=True)
+        time.sleep(2.0 if pid == "SIM02" else 0.0)
+        return simstudy.ParticipantRun(pid, "complete", None, None, 2.0)
+
+    monkeypatch.setattr(simstudy, "_dry_run", dry_run)
+    protocol = demo_protocol(tmp_path, {}, short=True, name="short")
+    with pytest.raises(KeyboardInterrupt):
+        simulate_sessions(protocol, simulated_participants(4), tmp_path / "data", jobs=2)
+    assert sorted(p.stem for p in tmp_path.glob("*.started")) == ["SIM01", "SIM02"]
+
+
+def test_a_stop_of_the_parent_alone_stops_the_running_sessions_and_starts_no_other(tmp_path, monkeypatch):
+    # kill -TERM (or SIGINT) to the command's process only: its workers must be told.
+    import os
+    import signal
+    import threading
+    import time
+
+    simstudy = _forking(monkeypatch)
+
+    def dry_run(protocol, pid, data_dir):
+        (tmp_path / f"{pid}.started").touch()
+        try:
+            time.sleep(30.0)
+        except KeyboardInterrupt:
+            (tmp_path / f"{pid}.stopped").touch()
+            return simstudy.ParticipantRun(pid, "aborted", "operator abort (Ctrl-C)", None, 1.0, interrupted=True)
+        return simstudy.ParticipantRun(pid, "complete", None, None, 30.0)
+
+    monkeypatch.setattr(simstudy, "_dry_run", dry_run)
+    protocol = demo_protocol(tmp_path, {}, short=True, name="short")
+    parent = os.getpid()
+    timer = threading.Timer(1.5, os.kill, (parent, signal.SIGINT))  # to this process only, not its group
+    started = time.monotonic()
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            simulate_sessions(protocol, simulated_participants(3), tmp_path / "data", jobs=2)
+    finally:
+        timer.cancel()
+    assert time.monotonic() - started < 15.0  # the sessions did not run their 30 s out
+    assert sorted(p.stem for p in tmp_path.glob("*.started")) == ["SIM01", "SIM02"]
+    assert sorted(p.stem for p in tmp_path.glob("*.stopped")) == ["SIM01", "SIM02"]
