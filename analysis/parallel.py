@@ -82,11 +82,14 @@ def quiet_worker() -> None:
     line's for SIGTERM and SIGHUP, :mod:`studyrunner.interrupts`). A terminal's Ctrl-C goes to
     the whole process group, so every idle worker raised KeyboardInterrupt in its queue read
     and printed a traceback under the command's one-line "interrupted". The parent stops the
-    work (its pool sees the workers gone) and reports it.
+    work (its pool sees the workers gone) and reports it. A signal the process was started
+    ignoring (``nohup``, a background job) stays ignored, as the parent's does. The forkserver
+    the workers may come from does the same while it imports the analysis
+    (:mod:`analysis._forkserver_signals`).
     """
     for name in STOP_SIGNALS:
         number = getattr(signal, name, None)
-        if number is not None:
+        if number is not None and signal.getsignal(number) is not signal.SIG_IGN:  # nohup's stays ignored
             signal.signal(number, signal.SIG_DFL)
 
 
@@ -97,7 +100,8 @@ def _context() -> multiprocessing.context.BaseContext:
     if "forkserver" not in methods:
         return multiprocessing.get_context("spawn")
     context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(["analysis.pipeline"])  # imported once, in the server the workers fork from
+    # imported once, in the server the workers fork from; the first makes the server's import quiet on Ctrl-C
+    context.set_forkserver_preload(["analysis._forkserver_signals", "analysis.pipeline"])
     return context
 
 

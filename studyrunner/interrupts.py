@@ -5,9 +5,11 @@ The first of them raises in the main thread, where the runner is: Ctrl-C
 :class:`~studyrunner.errors.StopSignal` (a ``KeyboardInterrupt`` too), so the
 loop's ``on_stop`` vents the rig first, the trial is aborted with the reason and
 the session is left resumable, exactly as for Ctrl-C. Every later one of them is
-ignored (``SIG_IGN``, in the kernel) while the session closes down: a burst of
+ignored (a handler that does nothing) while the session closes down: a burst of
 Ctrl-C cannot break the close-down half way, and none lands in a finalizer or in
-the interpreter's shutdown. The command line (``studyrunner.cli.main``) installs
+the interpreter's shutdown. (Not ``SIG_IGN``: a second, different signal already on
+its way when the first one's handler ran, a hang-up right after a Ctrl-C, would then
+raise "Signal N ignored due to race condition" in the middle of the close-down.) The command line (``studyrunner.cli.main``) installs
 this; the library leaves the process's signal handling alone.
 
 While the program is still starting (importing numpy, scipy, pydantic, the
@@ -98,8 +100,8 @@ class StopSignals:
             if now - self._deferred_since < DEFER_MAX_S:
                 self._defer(signum)
                 return
-        for sig in STOP_SIGNALS:  # from now on the kernel drops them: nothing interrupts the close-down
-            signal.signal(sig, signal.SIG_IGN)
+        for sig in STOP_SIGNALS:  # from now on they do nothing: nothing interrupts the close-down
+            signal.signal(sig, _ignore)
         self.received = signal.Signals(signum)
         error = KeyboardInterrupt() if signum == signal.SIGINT else StopSignal(self.received.name)
         if self.immediate:
@@ -114,6 +116,10 @@ class StopSignals:
         timer = threading.Timer(DEFER_S, os.kill, (os.getpid(), signum))
         timer.daemon = True
         timer.start()
+
+
+def _ignore(signum: int, frame: FrameType | None) -> None:
+    """A stop signal while the first one closes the session down: nothing to do."""
 
 
 def exit_code(error: KeyboardInterrupt) -> int:

@@ -18,16 +18,16 @@ import contextlib
 import multiprocessing
 import os
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from .errors import StudyRunnerError
+from .errors import StopSignal, StudyRunnerError
+from .interrupts import STOP_SIGNALS, StopSignals
 
 MAX_PARTICIPANTS = 500
 """More simulated participants than any study sizing needs (and than a disk wants)."""
@@ -45,7 +45,7 @@ class ParticipantRun:
     path: str | None
     wall_s: float
     interrupted: bool = False
-    """The session was stopped by Ctrl-C: the study stops with it."""
+    """The session was stopped by Ctrl-C or a stop signal: the study stops with it."""
 
 
 def default_jobs() -> int:
@@ -81,12 +81,25 @@ def _dry_run(protocol: str, participant_id: str, data_dir: str) -> ParticipantRu
 _STOP: Any = None
 """In a worker: the parent's "stop" event (a ``multiprocessing`` Event), set when the study stops."""
 _STOPPED = False
-"""In a worker: a session this worker ran was interrupted; it starts no other."""
+"""In a worker: a session this worker ran was stopped by a signal; it starts no other."""
 
 
 def _worker_start(stop: Any) -> None:
+    """Initializer of every worker: the parent's stop event; stop signals ignored while idle.
+
+    A terminal sends Ctrl-C and its hang-up to every process of the command. An idle worker
+    leaves the stop to the parent, which ends the pool in order: with the parent's or Python's
+    own handlers it raised in the pool's queue read and printed a traceback, and one that died
+    instead would break the pool, whose clean-up then waits on the workers still closing their
+    sessions down. While a worker runs a session, the session's own
+    :class:`~studyrunner.interrupts.StopSignals` takes over (:func:`_participant`).
+    """
     global _STOP, _STOPPED
     _STOP, _STOPPED = stop, False
+    for number in STOP_SIGNALS:
+        signal.signal(number, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):  # a forkserver's child has them blocked (_start_helpers)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
 
 
 def _not_started(participant_id: str) -> ParticipantRun:
@@ -97,35 +110,49 @@ def _not_started(participant_id: str) -> ParticipantRun:
 def _participant(protocols: tuple[str, ...], participant_id: str, data_dir: str) -> list[ParticipantRun]:
     """One participant's sessions, one per protocol in order; none after one that was interrupted.
 
-    A worker whose session was interrupted (Ctrl-C reaches every process of the command) starts
-    no further participant, nor does any worker once the parent has stopped the study
-    (``_STOP``): a process pool hands the next participant to a worker before the parent
-    knows, so cancelling what has not been handed out is not enough.
+    In a worker each session runs under :class:`~studyrunner.interrupts.StopSignals`, as under
+    the command line: a stop signal vents, aborts the trial and leaves the session resumable,
+    with the signal as its reason. A worker whose session was stopped so starts no further
+    participant, nor does any worker once the parent has stopped the study (``_STOP``): a
+    process pool hands the next participant to a worker before the parent knows, so
+    cancelling what has not been handed out is not enough.
     """
     global _STOPPED
     in_worker = _STOP is not None  # this process (jobs=1) stops through its own KeyboardInterrupt
     runs: list[ParticipantRun] = []
     for protocol in protocols:
-        if in_worker and (_STOPPED or _STOP.is_set()):
+        if not in_worker:
+            runs.append(_dry_run(protocol, participant_id, data_dir))
+        elif _STOPPED or _STOP.is_set():
             return runs or [_not_started(participant_id)]
-        runs.append(_dry_run(protocol, participant_id, data_dir))
+        else:
+            with StopSignals() as signals:
+                runs.append(_dry_run(protocol, participant_id, data_dir))
+            if signals.received is not None:  # the signals stay ignored, as in an idle worker
+                runs[-1] = replace(runs[-1], interrupted=True)
+            _STOPPED = runs[-1].interrupted
         if runs[-1].interrupted:
-            _STOPPED = in_worker
             break
     return runs
 
 
-def _interrupt_workers(pool: ProcessPoolExecutor) -> None:
-    """SIGINT to every live worker: their sessions stop as on Ctrl-C (vented, resumable).
+def _interrupt_workers(pool: ProcessPoolExecutor, signum: int) -> None:
+    """``signum`` to every live worker: their sessions stop as the command did (vented, resumable).
 
-    For a stop that reached this process alone (``kill -TERM``, a closed terminal's SIGHUP to
-    the parent only); after a terminal's Ctrl-C the workers already have it and ignore a second.
-    The pool's processes are not public API: without them the running sessions finish first.
+    For a stop that reached this process alone (``kill -TERM``); after a terminal's Ctrl-C or
+    hang-up the workers already have the same signal, and a second of it changes nothing. An
+    idle worker ignores it (:func:`_worker_start`). The pool's processes are not public API:
+    without them the running sessions finish first.
     """
     for process in list((getattr(pool, "_processes", None) or {}).values()):
         if process.is_alive() and process.pid is not None:
             with contextlib.suppress(ProcessLookupError):
-                os.kill(process.pid, signal.SIGINT)
+                os.kill(process.pid, signum)
+
+
+def _signal_number(error: KeyboardInterrupt) -> int:
+    """The signal behind ``error``: a StopSignal's, else SIGINT (Ctrl-C)."""
+    return signal.Signals[error.signal_name] if isinstance(error, StopSignal) else signal.SIGINT
 
 
 def _context() -> multiprocessing.context.BaseContext:
@@ -134,6 +161,33 @@ def _context() -> multiprocessing.context.BaseContext:
     if "fork" in methods and threading.active_count() == 1:
         return multiprocessing.get_context("fork")
     return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+
+
+_HELPERS_SHIELDED = (signal.SIGHUP, signal.SIGTERM)
+
+
+def _start_helpers(context: multiprocessing.context.BaseContext) -> None:
+    """Start multiprocessing's own helper processes with SIGHUP and SIGTERM blocked (they keep the mask).
+
+    The resource tracker (for the stop event's semaphore) and the forkserver (when the workers
+    come from one) otherwise die with the command's process group on a terminal's hang-up or a
+    ``kill -TERM`` of the group: the tracker's replacement prints tracebacks, and a dead
+    forkserver, which reports the workers' exits, makes the pool take its workers for gone and
+    leave one still closing its session down behind. Shielded, they live exactly as long as
+    the command (each ends when the command's end closes its pipe). Signals that arrive
+    meanwhile wait until the mask is restored. The workers unblock them (:func:`_worker_start`).
+    """
+    from multiprocessing import forkserver, resource_tracker
+
+    if not hasattr(signal, "pthread_sigmask"):
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, _HELPERS_SHIELDED)
+    try:
+        resource_tracker.ensure_running()
+        if context.get_start_method() == "forkserver":
+            forkserver.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def simulate_sessions(protocols: Path | Sequence[Path], participants: list[str], data_dir: Path, *,
@@ -180,6 +234,7 @@ def simulate_sessions(protocols: Path | Sequence[Path], participants: list[str],
             finished(_participant(*call))
     else:
         context = _context()
+        _start_helpers(context)
         stop = context.Event()
         pool = ProcessPoolExecutor(max_workers=min(workers, len(participants)), mp_context=context,
                                    initializer=_worker_start, initargs=(stop,))
@@ -189,10 +244,10 @@ def simulate_sessions(protocols: Path | Sequence[Path], participants: list[str],
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
                     finished(future.result())
-        except BaseException:  # Ctrl-C, a stop signal or a worker's failure: the participants not started never start
+        except BaseException as error:  # Ctrl-C, a stop signal or a worker's failure: nobody else starts
             stop.set()
-            if isinstance(sys.exc_info()[1], KeyboardInterrupt):
-                _interrupt_workers(pool)
+            if isinstance(error, KeyboardInterrupt):
+                _interrupt_workers(pool, _signal_number(error))
             raise
         finally:
             pool.shutdown(wait=True, cancel_futures=True)

@@ -101,7 +101,11 @@ class _Parser(argparse.ArgumentParser):
         """As argparse's, but an unknown argument is reported by the command it was given to."""
         parsed, extra = self.parse_known_args(args, namespace)
         if extra:
-            where = self.commands.get(getattr(parsed, "command", None) or "", self)
+            words = list(sys.argv[1:] if args is None else args)
+            command = getattr(parsed, "command", None)
+            where = self.commands.get(command or "", self)
+            if command in words and any(w in words[:words.index(command)] for w in extra):
+                where = self  # given before the command word: the top level's mistake
             where.error(f"unrecognized arguments: {' '.join(extra)}")
         return parsed
 

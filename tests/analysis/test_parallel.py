@@ -67,3 +67,73 @@ def test_one_job_runs_in_this_process_when_the_result_is_asked_for():
         future.result()
         assert calls == [1]
     assert resolve_jobs(1) == 1
+
+
+def test_quiet_worker_leaves_a_signal_the_process_ignores_ignored():
+    # nohup (or a background job) starts the command with SIGHUP ignored: its workers keep ignoring it
+    saved = signal.getsignal(signal.SIGHUP)
+    try:
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+        quiet_worker()
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGHUP, saved)
+
+
+# A second thread makes the pool use the forkserver, which imports the analysis (seconds) before
+# it protects itself from Ctrl-C; Ctrl-C to the group meanwhile printed the server's traceback.
+# The watcher sends it once the server's Python is up (SIGINT caught by Python's handler) and
+# either its stop signals are back at their default action (the fix has run) or 0.3 s have
+# passed in the import (before the fix), never during the interpreter's own start-up.
+_CTRL_C_FORKSERVER = textwrap.dedent("""
+    import os, re, signal, threading, time
+    from analysis.parallel import worker_pool
+
+    def sigint_state(pid):
+        status = open(f"/proc/{pid}/status").read()
+        bit = 1 << (signal.SIGINT - 1)
+        caught, ignored = (int(re.search(name + r":\\s*([0-9a-f]+)", status).group(1), 16) & bit
+                           for name in ("SigCgt", "SigIgn"))
+        return "caught" if caught else "ignored" if ignored else "default"
+
+    def server():
+        for pid in filter(str.isdigit, os.listdir("/proc")):
+            try:
+                if (b"forkserver" in open(f"/proc/{pid}/cmdline", "rb").read()
+                        and f"PPid:\\t{os.getpid()}\\n" in open(f"/proc/{pid}/status").read()):
+                    return pid
+            except OSError:
+                pass
+
+    def watch():
+        up = None
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            pid = server()
+            state = sigint_state(pid) if pid else None
+            if state == "caught" and up is None:
+                up = time.monotonic()
+            if up is not None and (state != "caught" or time.monotonic() - up > 0.3):
+                break
+            time.sleep(0.005)
+        os.killpg(os.getpgid(0), signal.SIGINT)
+
+    threading.Thread(target=watch, daemon=True).start()
+    try:
+        with worker_pool(2) as pool:
+            assert type(pool._mp_context).__name__ == "ForkServerContext", pool._mp_context
+            futures = [pool.submit(os.getpid) for _ in range(4)]
+            time.sleep(10)
+    except KeyboardInterrupt:
+        print("parent interrupted", flush=True)
+""")
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc") or not hasattr(os, "killpg"),
+                    reason="needs process groups and /proc (Linux)")
+def test_ctrl_c_while_the_forkserver_imports_the_analysis_leaves_no_traceback():
+    env = {**os.environ, "PYTHONPATH": os.getcwd(), "MPLBACKEND": "Agg"}
+    run = subprocess.run([sys.executable, "-c", _CTRL_C_FORKSERVER], capture_output=True, text=True, timeout=60,
+                         start_new_session=True, env=env)
+    assert "Traceback" not in run.stderr, run.stderr
+    assert "parent interrupted" in run.stdout, run.stdout + run.stderr

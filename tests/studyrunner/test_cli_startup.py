@@ -101,6 +101,7 @@ def test_every_parser_builds_together():
     (["plan"], "the following arguments are required: FILE, --participant"),
     (["validate", "p.yaml", "--no-such-option"], "unrecognized arguments: --no-such-option"),
     (["nosuch"], "invalid choice: 'nosuch'"),
+    (["--bogus", "validate", "p.yaml"], "unrecognized arguments: --bogus"),
     (["analyze", "data", "--out", "r", "--jobs", "two"], "argument --jobs: invalid int value: 'two'"),
 ])
 def test_a_usage_mistake_is_one_line_on_stderr_with_exit_code_2(argv, needle, capsys):
@@ -111,6 +112,6 @@ def test_a_usage_mistake_is_one_line_on_stderr_with_exit_code_2(argv, needle, ca
     assert captured.out == ""
     lines = captured.err.splitlines()
     assert len(lines) == 1, captured.err
-    command = "studyrunner" if argv[0] == "nosuch" else f"studyrunner {argv[0]}"
+    command = "studyrunner" if argv[0] in ("nosuch", "--bogus") else f"studyrunner {argv[0]}"
     assert lines[0].startswith(f"{command}: error: ") and needle in lines[0]
     assert lines[0].endswith(f"(usage: {command} --help)")

@@ -213,3 +213,74 @@ def test_a_stop_of_the_parent_alone_stops_the_running_sessions_and_starts_no_oth
     assert time.monotonic() - started < 15.0  # the sessions did not run their 30 s out
     assert sorted(p.stem for p in tmp_path.glob("*.started")) == ["SIM01", "SIM02"]
     assert sorted(p.stem for p in tmp_path.glob("*.stopped")) == ["SIM01", "SIM02"]
+
+
+def test_an_idle_worker_ignores_the_stop_signals_and_can_receive_them(monkeypatch):
+    import signal
+    import threading
+
+    import studyrunner.simstudy as simstudy
+    from studyrunner.interrupts import STOP_SIGNALS
+
+    saved = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGHUP, signal.SIGTERM})  # as a forkserver's child
+    try:
+        simstudy._worker_start(threading.Event())
+        assert all(signal.getsignal(sig) is signal.SIG_IGN for sig in STOP_SIGNALS)
+        assert not set(STOP_SIGNALS) & signal.pthread_sigmask(signal.SIG_BLOCK, set())
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+        monkeypatch.setattr(simstudy, "_STOP", None)
+        monkeypatch.setattr(simstudy, "_STOPPED", False)
+
+
+# What closing the terminal does to `simulate-study` where its workers come from a forkserver (a
+# second thread runs, as the console's spinner on a terminal): SIGHUP to the whole process group.
+_HANG_UP = """
+import sys, threading, time
+threading.Thread(target=time.sleep, args=(600,), daemon=True).start()
+from studyrunner.cli.main import main
+sys.exit(main(["simulate-study", sys.argv[1], "--participants", "3", "--jobs", "2", "--resamples", "2",
+               "--out", sys.argv[2]]))
+"""
+
+
+@pytest.mark.slow  # two simulated demo sessions on the wall clock of their start: CI runs it (-m slow)
+def test_a_hang_up_stops_the_running_sessions_resumably_and_leaves_no_process(tmp_path):
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from session_procs import kill_marked, leftovers, new_marker
+
+    root = Path(__file__).resolve().parents[2]
+    marker, out = new_marker(), tmp_path / "sizing"
+    env = {**os.environ, "R1_PROC_MARKER": marker, "PYTHONPATH": str(root), "MPLBACKEND": "Agg"}
+    proc = subprocess.Popen([sys.executable, "-c", _HANG_UP, str(root / "protocols" / "demo.yaml"), str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(list(out.glob("data/*/sub-SIM0[12]/*/session.json"))) < 2 and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.05)
+        time.sleep(1.5)  # both workers inside their sessions, SIM03 handed out and waiting
+        os.killpg(proc.pid, signal.SIGHUP)
+        _, err = proc.communicate(timeout=90)
+        assert proc.returncode == 129, err
+        assert "Traceback" not in err and "Exception ignored" not in err and "Warning" not in err, err
+        assert err.splitlines()[-1] == "studyrunner: stopped by SIGHUP"
+        assert leftovers(marker) == []  # no worker, forkserver or resource tracker left behind
+    finally:
+        kill_marked(marker)
+    sessions = {p.parts[-3]: json.loads(p.read_text()) for p in out.glob("data/*/sub-*/*/session.json")}
+    assert set(sessions) == {"sub-SIM01", "sub-SIM02"}  # SIM03 never started
+    for manifest in sessions.values():
+        assert manifest["status"] == "aborted"
+    for events in out.glob("data/*/sub-*/*/events.tsv"):
+        assert "\tsession_finished\tn/a\tstopped by SIGHUP\t" in events.read_text()

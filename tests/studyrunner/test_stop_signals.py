@@ -10,6 +10,7 @@ orphan the guide.
 from __future__ import annotations
 
 import contextlib
+import os
 import re
 import resource
 import shutil
@@ -304,3 +305,31 @@ def test_a_signal_waits_for_an_import_stuck_for_two_seconds_at_most(tmp_path):
     done = _import_sending_a_signal(tmp_path, "import time\nfor _ in range(100):\n    time.sleep(0.1)\n")
     assert done.stdout.splitlines() == ["module body finished: False", "stopped SIGTERM"], done.stdout + done.stderr
     assert time.monotonic() - started < 8.0  # the module body alone takes 10 s
+
+
+@pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")  # "Exception ignored in ..."
+def test_a_second_different_signal_already_on_its_way_does_nothing_in_the_close_down():
+    # A hang-up right behind a Ctrl-C (or the reverse): both arrive before the first one's handler
+    # runs. With SIG_IGN as the close-down's "ignore", Python raised "Signal 2 ignored due to race
+    # condition" (OSError) at the next bytecode of the close-down.
+    from studyrunner.interrupts import STOP_SIGNALS, StopSignals
+
+    both = {signal.SIGHUP, signal.SIGINT}
+    saved = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    closed_down = []
+    try:
+        with pytest.raises(StopSignal) as stopped:
+            with StopSignals():
+                signal.pthread_sigmask(signal.SIG_BLOCK, both)
+                os.kill(os.getpid(), signal.SIGHUP)
+                os.kill(os.getpid(), signal.SIGINT)
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, both)  # both pending at once: SIGHUP's handler first
+                time.sleep(1.0)
+        for step in range(1000):  # the close-down: plenty of bytecode for a pending signal to land in
+            closed_down.append(step)
+        time.sleep(0.05)
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+    assert stopped.value.signal_name == "SIGHUP"
+    assert len(closed_down) == 1000
