@@ -87,10 +87,12 @@ def quiet_worker() -> None:
     the workers may come from does the same while it imports the analysis
     (:mod:`analysis._forkserver_signals`).
     """
-    for name in STOP_SIGNALS:
-        number = getattr(signal, name, None)
-        if number is not None and signal.getsignal(number) is not signal.SIG_IGN:  # nohup's stays ignored
+    numbers = [getattr(signal, name) for name in STOP_SIGNALS if hasattr(signal, name)]
+    for number in numbers:
+        if signal.getsignal(number) is not signal.SIG_IGN:  # nohup's stays ignored
             signal.signal(number, signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):  # a forkserver started by simulate-study has them blocked
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, numbers)
 
 
 def _context() -> multiprocessing.context.BaseContext:

@@ -31,7 +31,7 @@ ImportError, ``studyrunner.errors.interrupt_behind`` finds it there.)
 """
 from __future__ import annotations
 
-__all__ = ["STOP_SIGNALS", "StopSignals", "exit_code"]
+__all__ = ["STOP_SIGNALS", "StopSignals", "exit_code", "do_nothing"]
 
 import os
 import signal
@@ -63,6 +63,7 @@ def _inside_import(frame: FrameType | None) -> bool:
 class StopSignals:
     """Context manager: the first stop signal raises, the rest are ignored.
 
+    A signal the process was started ignoring (``nohup`` ignores SIGHUP) stays ignored.
     ``immediate``: until :meth:`raise_from_now`, the first signal prints one line and
     ends the process (exit code :func:`exit_code`) instead of raising.
     ``received`` is the first signal that arrived (None while none has). On exit
@@ -82,8 +83,9 @@ class StopSignals:
         self.immediate = False
 
     def __enter__(self) -> StopSignals:
-        if threading.current_thread() is threading.main_thread():
-            self._previous = {sig: signal.signal(sig, self._handle) for sig in STOP_SIGNALS}
+        if threading.current_thread() is threading.main_thread():  # one started ignoring it (nohup) goes on ignoring it
+            self._previous = {sig: signal.signal(sig, self._handle) for sig in STOP_SIGNALS
+                              if signal.getsignal(sig) is not signal.SIG_IGN}
         return self
 
     def __exit__(self, *exc_info: object) -> None:
@@ -100,8 +102,8 @@ class StopSignals:
             if now - self._deferred_since < DEFER_MAX_S:
                 self._defer(signum)
                 return
-        for sig in STOP_SIGNALS:  # from now on they do nothing: nothing interrupts the close-down
-            signal.signal(sig, _ignore)
+        for sig in self._previous:  # from now on they do nothing: nothing interrupts the close-down
+            signal.signal(sig, do_nothing)
         self.received = signal.Signals(signum)
         error = KeyboardInterrupt() if signum == signal.SIGINT else StopSignal(self.received.name)
         if self.immediate:
@@ -118,8 +120,14 @@ class StopSignals:
         timer.start()
 
 
-def _ignore(signum: int, frame: FrameType | None) -> None:
-    """A stop signal while the first one closes the session down: nothing to do."""
+def do_nothing(signum: int, frame: FrameType | None) -> None:
+    """A handler that ignores a stop signal in Python, not in the kernel (``SIG_IGN``).
+
+    For a stop signal after the first one (the close-down), and for a process that leaves its
+    stops to another (an idle simulate-study worker): unlike ``SIG_IGN`` it is not taken by
+    :class:`StopSignals` for "started ignoring it" (``nohup``), and a signal already on its
+    way when it is installed is not raised as "ignored due to race condition".
+    """
 
 
 def exit_code(error: KeyboardInterrupt) -> int:

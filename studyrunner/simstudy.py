@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import StopSignal, StudyRunnerError
-from .interrupts import STOP_SIGNALS, StopSignals
+from .interrupts import STOP_SIGNALS, StopSignals, do_nothing
 
 MAX_PARTICIPANTS = 500
 """More simulated participants than any study sizing needs (and than a disk wants)."""
@@ -85,7 +85,7 @@ _STOPPED = False
 
 
 def _worker_start(stop: Any) -> None:
-    """Initializer of every worker: the parent's stop event; stop signals ignored while idle.
+    """Initializer of every worker: the parent's stop event; stop signals do nothing while idle.
 
     A terminal sends Ctrl-C and its hang-up to every process of the command. An idle worker
     leaves the stop to the parent, which ends the pool in order: with the parent's or Python's
@@ -97,7 +97,8 @@ def _worker_start(stop: Any) -> None:
     global _STOP, _STOPPED
     _STOP, _STOPPED = stop, False
     for number in STOP_SIGNALS:
-        signal.signal(number, signal.SIG_IGN)
+        if signal.getsignal(number) is not signal.SIG_IGN:  # one the command was started ignoring (nohup) stays so
+            signal.signal(number, do_nothing)
     if hasattr(signal, "pthread_sigmask"):  # a forkserver's child has them blocked (_start_helpers)
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
 
@@ -128,7 +129,7 @@ def _participant(protocols: tuple[str, ...], participant_id: str, data_dir: str)
         else:
             with StopSignals() as signals:
                 runs.append(_dry_run(protocol, participant_id, data_dir))
-            if signals.received is not None:  # the signals stay ignored, as in an idle worker
+            if signals.received is not None:  # later signals do nothing, as in an idle worker
                 runs[-1] = replace(runs[-1], interrupted=True)
             _STOPPED = runs[-1].interrupted
         if runs[-1].interrupted:
@@ -185,6 +186,7 @@ def _start_helpers(context: multiprocessing.context.BaseContext) -> None:
     try:
         resource_tracker.ensure_running()
         if context.get_start_method() == "forkserver":
+            signal.pthread_sigmask(signal.SIG_BLOCK, _HELPERS_SHIELDED)  # the tracker's start unblocks SIGTERM
             forkserver.ensure_running()
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -71,20 +72,26 @@ def test_one_job_runs_in_this_process_when_the_result_is_asked_for():
 
 def test_quiet_worker_leaves_a_signal_the_process_ignores_ignored():
     # nohup (or a background job) starts the command with SIGHUP ignored: its workers keep ignoring it
-    saved = signal.getsignal(signal.SIGHUP)
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})  # as a child of simulate-study's forkserver
     try:
         signal.signal(signal.SIGHUP, signal.SIG_IGN)
         quiet_worker()
         assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+        assert signal.SIGTERM not in signal.pthread_sigmask(signal.SIG_BLOCK, set())
     finally:
-        signal.signal(signal.SIGHUP, saved)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
 
 
 # A second thread makes the pool use the forkserver, which imports the analysis (seconds) before
 # it protects itself from Ctrl-C; Ctrl-C to the group meanwhile printed the server's traceback.
-# The watcher sends it once the server's Python is up (SIGINT caught by Python's handler) and
-# either its stop signals are back at their default action (the fix has run) or 0.3 s have
-# passed in the import (before the fix), never during the interpreter's own start-up.
+# The watcher follows the server's SIGINT disposition (in /proc): Python's handler once its
+# interpreter is up, then (the fix) the default action while it imports the analysis, then
+# ignored while it serves. It sends Ctrl-C in the default phase, or, when there is none, once
+# the server ignores it; the test needs the default phase and no traceback.
 _CTRL_C_FORKSERVER = textwrap.dedent("""
     import os, re, signal, threading, time
     from analysis.parallel import worker_pool
@@ -106,16 +113,18 @@ _CTRL_C_FORKSERVER = textwrap.dedent("""
                 pass
 
     def watch():
-        up = None
+        seen = []
         deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and seen[-2:] != ["caught", "default"] and "ignored" not in seen:
             pid = server()
-            state = sigint_state(pid) if pid else None
-            if state == "caught" and up is None:
-                up = time.monotonic()
-            if up is not None and (state != "caught" or time.monotonic() - up > 0.3):
-                break
-            time.sleep(0.005)
+            try:
+                state = sigint_state(pid) if pid else None
+            except OSError:
+                state = None
+            if state and (not seen or seen[-1] != state):
+                seen.append(state)
+            time.sleep(0.002)
+        print("phases", " ".join(seen), flush=True)
         os.killpg(os.getpgid(0), signal.SIGINT)
 
     threading.Thread(target=watch, daemon=True).start()
@@ -135,5 +144,6 @@ def test_ctrl_c_while_the_forkserver_imports_the_analysis_leaves_no_traceback():
     env = {**os.environ, "PYTHONPATH": os.getcwd(), "MPLBACKEND": "Agg"}
     run = subprocess.run([sys.executable, "-c", _CTRL_C_FORKSERVER], capture_output=True, text=True, timeout=60,
                          start_new_session=True, env=env)
+    assert re.search(r"^phases (default )?caught default$", run.stdout, re.M), run.stdout + run.stderr  # quiet importing
     assert "Traceback" not in run.stderr, run.stderr
     assert "parent interrupted" in run.stdout, run.stdout + run.stderr

@@ -215,25 +215,27 @@ def test_a_stop_of_the_parent_alone_stops_the_running_sessions_and_starts_no_oth
     assert sorted(p.stem for p in tmp_path.glob("*.stopped")) == ["SIM01", "SIM02"]
 
 
-def test_an_idle_worker_ignores_the_stop_signals_and_can_receive_them(monkeypatch):
+def test_an_idle_worker_does_nothing_on_a_stop_signal_and_can_receive_one(monkeypatch):
     import signal
     import threading
 
     import studyrunner.simstudy as simstudy
-    from studyrunner.interrupts import STOP_SIGNALS
+    from studyrunner.interrupts import STOP_SIGNALS, do_nothing
 
     saved = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    monkeypatch.setattr(simstudy, "_STOP", None)  # put back after the test (_worker_start sets them)
+    monkeypatch.setattr(simstudy, "_STOPPED", False)
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGHUP, signal.SIGTERM})  # as a forkserver's child
     try:
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)  # nohup
         simstudy._worker_start(threading.Event())
-        assert all(signal.getsignal(sig) is signal.SIG_IGN for sig in STOP_SIGNALS)
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGINT) is signal.getsignal(signal.SIGTERM) is do_nothing
         assert not set(STOP_SIGNALS) & signal.pthread_sigmask(signal.SIG_BLOCK, set())
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         for sig, handler in saved.items():
             signal.signal(sig, handler)
-        monkeypatch.setattr(simstudy, "_STOP", None)
-        monkeypatch.setattr(simstudy, "_STOPPED", False)
 
 
 # What closing the terminal does to `simulate-study` where its workers come from a forkserver (a
@@ -248,7 +250,8 @@ sys.exit(main(["simulate-study", sys.argv[1], "--participants", "3", "--jobs", "
 
 
 @pytest.mark.slow  # two simulated demo sessions on the wall clock of their start: CI runs it (-m slow)
-def test_a_hang_up_stops_the_running_sessions_resumably_and_leaves_no_process(tmp_path):
+@pytest.mark.parametrize("name", ["SIGHUP", "SIGTERM"])  # a closed terminal; kill -TERM -- -PGID
+def test_a_stop_signal_to_the_group_stops_the_running_sessions_and_leaves_no_process(tmp_path, name):
     import json
     import os
     import signal
@@ -270,11 +273,12 @@ def test_a_hang_up_stops_the_running_sessions_resumably_and_leaves_no_process(tm
             assert proc.poll() is None, proc.communicate()
             time.sleep(0.05)
         time.sleep(1.5)  # both workers inside their sessions, SIM03 handed out and waiting
-        os.killpg(proc.pid, signal.SIGHUP)
+        number = signal.Signals[name]
+        os.killpg(proc.pid, number)
         _, err = proc.communicate(timeout=90)
-        assert proc.returncode == 129, err
+        assert proc.returncode == 128 + number, err
         assert "Traceback" not in err and "Exception ignored" not in err and "Warning" not in err, err
-        assert err.splitlines()[-1] == "studyrunner: stopped by SIGHUP"
+        assert err.splitlines()[-1] == f"studyrunner: stopped by {name}"
         assert leftovers(marker) == []  # no worker, forkserver or resource tracker left behind
     finally:
         kill_marked(marker)
@@ -283,4 +287,4 @@ def test_a_hang_up_stops_the_running_sessions_resumably_and_leaves_no_process(tm
     for manifest in sessions.values():
         assert manifest["status"] == "aborted"
     for events in out.glob("data/*/sub-*/*/events.tsv"):
-        assert "\tsession_finished\tn/a\tstopped by SIGHUP\t" in events.read_text()
+        assert f"\tsession_finished\tn/a\tstopped by {name}\t" in events.read_text()

@@ -10,13 +10,13 @@ orphan the guide.
 from __future__ import annotations
 
 import contextlib
-import os
 import re
 import resource
 import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -316,20 +316,39 @@ def test_a_second_different_signal_already_on_its_way_does_nothing_in_the_close_
 
     both = {signal.SIGHUP, signal.SIGINT}
     saved = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, set())
     closed_down = []
     try:
         with pytest.raises(StopSignal) as stopped:
             with StopSignals():
                 signal.pthread_sigmask(signal.SIG_BLOCK, both)
-                os.kill(os.getpid(), signal.SIGHUP)
-                os.kill(os.getpid(), signal.SIGINT)
-                signal.pthread_sigmask(signal.SIG_UNBLOCK, both)  # both pending at once: SIGHUP's handler first
+                # to this thread (pytest-xdist's worker has others, which a process-wide kill may pick)
+                signal.pthread_kill(threading.get_ident(), signal.SIGHUP)
+                signal.pthread_kill(threading.get_ident(), signal.SIGINT)
+                assert both <= signal.sigpending()
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, both)  # both at once: SIGHUP's handler first
                 time.sleep(1.0)
         for step in range(1000):  # the close-down: plenty of bytecode for a pending signal to land in
             closed_down.append(step)
         time.sleep(0.05)
     finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         for sig, handler in saved.items():
             signal.signal(sig, handler)
     assert stopped.value.signal_name == "SIGHUP"
     assert len(closed_down) == 1000
+
+
+def test_a_signal_the_process_was_started_ignoring_stays_ignored():
+    # nohup: the terminal's hang-up must not stop a session started to outlive it
+    from studyrunner.interrupts import StopSignals
+
+    saved = signal.getsignal(signal.SIGHUP)
+    try:
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+        with StopSignals():
+            assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+            assert signal.getsignal(signal.SIGTERM) is not signal.SIG_IGN
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGHUP, saved)
