@@ -24,6 +24,12 @@ from lsl_loopback import use_loopback_lsl  # noqa: E402
 use_loopback_lsl()  # before anything loads liblsl: every LSL outlet, inlet and resolve of the suite
 # (and of the processes it starts, which inherit LSLAPICFG) stays on 127.0.0.1
 
+if hasattr(signal, "SIGHUP") and signal.getsignal(signal.SIGHUP) is signal.SIG_IGN:
+    # The suite run under nohup (or by a harness that ignores hang-ups): the sessions it starts would
+    # inherit that, and a session started ignoring SIGHUP keeps ignoring it (studyrunner.interrupts),
+    # so the tests that close a session's "terminal" would wait for nothing. Tests start from a terminal's state.
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+
 CHILD_TIMEOUT_S = 20.0
 
 
