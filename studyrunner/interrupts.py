@@ -9,8 +9,9 @@ ignored (a handler that does nothing) while the session closes down: a burst of
 Ctrl-C cannot break the close-down half way, and none lands in a finalizer or in
 the interpreter's shutdown. (Not ``SIG_IGN``: a second, different signal already on
 its way when the first one's handler ran, a hang-up right after a Ctrl-C, would then
-raise "Signal N ignored due to race condition" in the middle of the close-down.) The command line (``studyrunner.cli.main``) installs
-this; the library leaves the process's signal handling alone.
+raise "Signal N ignored due to race condition" in the middle of the close-down.) The
+command line (``studyrunner.cli.main``) installs this; the library leaves the process's
+signal handling alone.
 
 While the program is still starting (importing numpy, scipy, pydantic, the
 command modules) nothing needs closing down, and an exception raised inside a

@@ -26,8 +26,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from .errors import StopSignal, StudyRunnerError
-from .interrupts import STOP_SIGNALS, StopSignals, do_nothing
+from .errors import StudyRunnerError
+from .interrupts import STOP_SIGNALS, StopSignals, do_nothing, exit_code
 
 MAX_PARTICIPANTS = 500
 """More simulated participants than any study sizing needs (and than a disk wants)."""
@@ -79,9 +79,8 @@ def _dry_run(protocol: str, participant_id: str, data_dir: str) -> ParticipantRu
 
 
 _STOP: Any = None
-"""In a worker: the parent's "stop" event (a ``multiprocessing`` Event), set when the study stops."""
-_STOPPED = False
-"""In a worker: a session this worker ran was stopped by a signal; it starts no other."""
+"""In a worker: the study's "stop" event (a ``multiprocessing`` Event), set by the parent when it
+stops and by a worker whose session was stopped."""
 
 
 def _worker_start(stop: Any) -> None:
@@ -94,8 +93,8 @@ def _worker_start(stop: Any) -> None:
     sessions down. While a worker runs a session, the session's own
     :class:`~studyrunner.interrupts.StopSignals` takes over (:func:`_participant`).
     """
-    global _STOP, _STOPPED
-    _STOP, _STOPPED = stop, False
+    global _STOP
+    _STOP = stop
     for number in STOP_SIGNALS:
         if signal.getsignal(number) is not signal.SIG_IGN:  # one the command was started ignoring (nohup) stays so
             signal.signal(number, do_nothing)
@@ -113,26 +112,26 @@ def _participant(protocols: tuple[str, ...], participant_id: str, data_dir: str)
 
     In a worker each session runs under :class:`~studyrunner.interrupts.StopSignals`, as under
     the command line: a stop signal vents, aborts the trial and leaves the session resumable,
-    with the signal as its reason. A worker whose session was stopped so starts no further
-    participant, nor does any worker once the parent has stopped the study (``_STOP``): a
-    process pool hands the next participant to a worker before the parent knows, so
+    with the signal as its reason. Once a session was stopped so, or the parent stopped the
+    study, the study's stop event (``_STOP``) is set and no worker starts another participant:
+    a process pool hands the next participant to a worker before the parent knows, so
     cancelling what has not been handed out is not enough.
     """
-    global _STOPPED
     in_worker = _STOP is not None  # this process (jobs=1) stops through its own KeyboardInterrupt
     runs: list[ParticipantRun] = []
     for protocol in protocols:
         if not in_worker:
             runs.append(_dry_run(protocol, participant_id, data_dir))
-        elif _STOPPED or _STOP.is_set():
+        elif _STOP.is_set():
             return runs or [_not_started(participant_id)]
         else:
             with StopSignals() as signals:
                 runs.append(_dry_run(protocol, participant_id, data_dir))
             if signals.received is not None:  # later signals do nothing, as in an idle worker
                 runs[-1] = replace(runs[-1], interrupted=True)
-            _STOPPED = runs[-1].interrupted
         if runs[-1].interrupted:
+            if in_worker:
+                _STOP.set()
             break
     return runs
 
@@ -149,11 +148,6 @@ def _interrupt_workers(pool: ProcessPoolExecutor, signum: int) -> None:
         if process.is_alive() and process.pid is not None:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(process.pid, signum)
-
-
-def _signal_number(error: KeyboardInterrupt) -> int:
-    """The signal behind ``error``: a StopSignal's, else SIGINT (Ctrl-C)."""
-    return signal.Signals[error.signal_name] if isinstance(error, StopSignal) else signal.SIGINT
 
 
 def _context() -> multiprocessing.context.BaseContext:
@@ -249,7 +243,7 @@ def simulate_sessions(protocols: Path | Sequence[Path], participants: list[str],
         except BaseException as error:  # Ctrl-C, a stop signal or a worker's failure: nobody else starts
             stop.set()
             if isinstance(error, KeyboardInterrupt):
-                _interrupt_workers(pool, _signal_number(error))
+                _interrupt_workers(pool, exit_code(error) - 128)  # the signal behind it (SIGINT for Ctrl-C)
             raise
         finally:
             pool.shutdown(wait=True, cancel_futures=True)

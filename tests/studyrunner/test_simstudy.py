@@ -223,8 +223,7 @@ def test_an_idle_worker_does_nothing_on_a_stop_signal_and_can_receive_one(monkey
     from studyrunner.interrupts import STOP_SIGNALS, do_nothing
 
     saved = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
-    monkeypatch.setattr(simstudy, "_STOP", None)  # put back after the test (_worker_start sets them)
-    monkeypatch.setattr(simstudy, "_STOPPED", False)
+    monkeypatch.setattr(simstudy, "_STOP", None)  # put back after the test (_worker_start sets it)
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGHUP, signal.SIGTERM})  # as a forkserver's child
     try:
         signal.signal(signal.SIGHUP, signal.SIG_IGN)  # nohup
