@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from .errors import StudyRunnerError
+from .errors import StopSignal, StudyRunnerError
 from .interrupts import STOP_SIGNALS, StopSignals, do_nothing, exit_code
 
 MAX_PARTICIPANTS = 500
@@ -46,6 +46,14 @@ class ParticipantRun:
     wall_s: float
     interrupted: bool = False
     """The session was stopped by Ctrl-C or a stop signal: the study stops with it."""
+    stop_signal: str | None = None
+    """The signal that stopped it (``SIGINT`` for Ctrl-C, ``SIGTERM``, ``SIGHUP``), when one did."""
+
+    def stop_error(self) -> KeyboardInterrupt:
+        """What the study stops with after this session: the signal that stopped it, as the command line."""
+        if self.stop_signal in (None, "SIGINT"):
+            return KeyboardInterrupt()
+        return StopSignal(self.stop_signal)
 
 
 def default_jobs() -> int:
@@ -103,32 +111,31 @@ def _worker_start(stop: Any) -> None:
 
 
 def _not_started(participant_id: str) -> ParticipantRun:
+    """The run of a participant a worker was handed after the study's stop: the stop itself is the
+    run of the session it stopped (whose result may reach the parent after this one)."""
     return ParticipantRun(participant_id, "not started", "the study was stopped before this participant began",
-                          None, 0.0, interrupted=True)
+                          None, 0.0)
 
 
 def _participant(protocols: tuple[str, ...], participant_id: str, data_dir: str) -> list[ParticipantRun]:
     """One participant's sessions, one per protocol in order; none after one that was interrupted.
 
-    In a worker each session runs under :class:`~studyrunner.interrupts.StopSignals`, as under
-    the command line: a stop signal vents, aborts the trial and leaves the session resumable,
-    with the signal as its reason. Once a session was stopped so, or the parent stopped the
+    Each session runs under :class:`~studyrunner.interrupts.StopSignals`, as under the command
+    line: a stop signal vents, aborts the trial and leaves the session resumable, with the
+    signal as its reason, and the run records which signal it was. Once a session was stopped so, or the parent stopped the
     study, the study's stop event (``_STOP``) is set and no worker starts another participant:
     a process pool hands the next participant to a worker before the parent knows, so
     cancelling what has not been handed out is not enough.
     """
-    in_worker = _STOP is not None  # this process (jobs=1) stops through its own KeyboardInterrupt
+    in_worker = _STOP is not None
     runs: list[ParticipantRun] = []
     for protocol in protocols:
-        if not in_worker:
-            runs.append(_dry_run(protocol, participant_id, data_dir))
-        elif _STOP.is_set():
+        if in_worker and _STOP.is_set():
             return runs or [_not_started(participant_id)]
-        else:
-            with StopSignals() as signals:
-                runs.append(_dry_run(protocol, participant_id, data_dir))
-            if signals.received is not None:  # later signals do nothing, as in an idle worker
-                runs[-1] = replace(runs[-1], interrupted=True)
+        with StopSignals() as signals:  # in this process (jobs=1) too: SIGTERM must stop the study, not the session
+            runs.append(_dry_run(protocol, participant_id, data_dir))
+        if signals.received is not None:  # later signals do nothing, as in an idle worker
+            runs[-1] = replace(runs[-1], interrupted=True, stop_signal=signals.received.name)
         if runs[-1].interrupted:
             if in_worker:
                 _STOP.set()
@@ -212,6 +219,11 @@ def simulate_sessions(protocols: Path | Sequence[Path], participants: list[str],
     runs: dict[str, list[ParticipantRun]] = {}
 
     def finished(sessions: list[ParticipantRun]) -> None:
+        report(sessions)
+        if sessions[-1].interrupted:  # a stop (Ctrl-C, SIGTERM, SIGHUP) ended that session: the study ends with it
+            raise sessions[-1].stop_error()
+
+    def report(sessions: list[ParticipantRun]) -> None:
         pid = sessions[0].participant_id
         runs[pid] = sessions
         wall = sum(r.wall_s for r in sessions)
@@ -222,8 +234,9 @@ def simulate_sessions(protocols: Path | Sequence[Path], participants: list[str],
         else:
             status = "; ".join(f"{Path(p).stem} {r.status}" for p, r in zip(paths, sessions, strict=False))
         say(f"participant {len(runs)}/{len(participants)} {pid} {status} ({wall:.1f} s)")
-        if sessions[-1].interrupted:  # Ctrl-C stopped that session (resumable): no participant is started after it
-            raise KeyboardInterrupt
+        for run in sessions:
+            if run.status != "complete" and run.path is not None:
+                say(f"{pid}: {run.status}: {run.reason}; data kept in {run.path}")
 
     if workers == 1 or len(participants) == 1:
         for call in args:
@@ -234,16 +247,23 @@ def simulate_sessions(protocols: Path | Sequence[Path], participants: list[str],
         stop = context.Event()
         pool = ProcessPoolExecutor(max_workers=min(workers, len(participants)), mp_context=context,
                                    initializer=_worker_start, initargs=(stop,))
+        submitted = [pool.submit(_participant, *call) for call in args]
         try:
-            pending = {pool.submit(_participant, *call) for call in args}
+            pending = set(submitted)
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for future in done:
+                for future in sorted(done, key=submitted.index):  # in id order, as with one process
                     finished(future.result())
         except BaseException as error:  # Ctrl-C, a stop signal or a worker's failure: nobody else starts
             stop.set()
             if isinstance(error, KeyboardInterrupt):
                 _interrupt_workers(pool, exit_code(error) - 128)  # the signal behind it (SIGINT for Ctrl-C)
+            pool.shutdown(wait=True, cancel_futures=True)
+            for future in submitted:  # how the sessions still running ended (stopped: resumable, data kept)
+                if future.done() and not future.cancelled() and future.exception() is None:
+                    sessions = future.result()
+                    if sessions[0].participant_id not in runs:
+                        report(sessions)
             raise
         finally:
             pool.shutdown(wait=True, cancel_futures=True)

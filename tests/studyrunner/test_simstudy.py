@@ -215,6 +215,118 @@ def test_a_stop_of_the_parent_alone_stops_the_running_sessions_and_starts_no_oth
     assert sorted(p.stem for p in tmp_path.glob("*.stopped")) == ["SIM01", "SIM02"]
 
 
+def _session_like_dry_run(simstudy, tmp_path, stop_self: set[str], wait_s: float = 30.0, after: str | None = None):
+    """A ``_dry_run`` that stops as ``start_session`` does: a stop signal aborts the session
+    (reason from ``stop_reason``; ``interrupted`` for Ctrl-C only); ids in ``stop_self`` send
+    SIGTERM to their own process first, once participant ``after`` has started."""
+    import os
+    import signal
+    import time
+
+    from studyrunner.errors import OPERATOR_ABORT, stop_reason
+
+    def dry_run(protocol, pid, data_dir):
+        (tmp_path / f"{pid}.started").touch()
+        try:
+            if pid in stop_self:
+                deadline = time.monotonic() + 20.0
+                while after and not (tmp_path / f"{after}.started").exists() and time.monotonic() < deadline:
+                    time.sleep(0.02)
+                os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(wait_s)
+        except KeyboardInterrupt as error:
+            (tmp_path / f"{pid}.stopped").write_text(stop_reason(error))
+            return simstudy.ParticipantRun(pid, "aborted", stop_reason(error), str(tmp_path / pid), 0.1,
+                                           interrupted=stop_reason(error) == OPERATOR_ABORT)
+        return simstudy.ParticipantRun(pid, "complete", None, str(tmp_path / pid), wait_s)
+
+    return dry_run
+
+
+def _saved_stop_handlers():
+    import signal
+
+    from studyrunner.interrupts import STOP_SIGNALS
+
+    return {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+
+
+def test_sigterm_in_one_process_stops_the_study_not_only_the_session(tmp_path, monkeypatch):
+    # --jobs 1 under the command line's StopSignals: a stopped session used to be reported and the next
+    # participant started (and the command's handlers ignore every later signal, so nothing stopped it).
+    import signal
+
+    import studyrunner.simstudy as simstudy
+    from studyrunner.errors import StopSignal
+    from studyrunner.interrupts import StopSignals
+
+    monkeypatch.setattr(simstudy, "_dry_run", _session_like_dry_run(simstudy, tmp_path, {"SIM01"}, wait_s=0.0))
+    protocol = demo_protocol(tmp_path, {}, short=True, name="short")
+    said = []
+    saved = _saved_stop_handlers()
+    try:
+        with StopSignals(), pytest.raises(StopSignal) as stopped:  # as studyrunner.cli.main does
+            simulate_sessions(protocol, simulated_participants(3), tmp_path / "data", jobs=1, progress=said.append)
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+    assert stopped.value.signal_name == "SIGTERM"
+    assert sorted(p.stem for p in tmp_path.glob("*.started")) == ["SIM01"]
+    assert said == ["participant 1/3 SIM01 aborted (0.1 s)",
+                    f"SIM01: aborted: stopped by SIGTERM; data kept in {tmp_path / 'SIM01'}"]
+
+
+def test_a_worker_s_own_stop_signal_is_the_study_s_and_every_stopped_session_is_listed(tmp_path, monkeypatch):
+    # SIGTERM to one worker only: the study stops with SIGTERM (exit 143), not as after Ctrl-C, the other
+    # worker's session is stopped by the same signal, and both stopped sessions are reported with their data.
+    simstudy = _forking(monkeypatch)
+    from studyrunner.errors import StopSignal
+
+    monkeypatch.setattr(simstudy, "_dry_run", _session_like_dry_run(simstudy, tmp_path, {"SIM01"}, after="SIM02"))
+    protocol = demo_protocol(tmp_path, {}, short=True, name="short")
+    said = []
+    with pytest.raises(StopSignal) as stopped:
+        simulate_sessions(protocol, simulated_participants(3), tmp_path / "data", jobs=2, progress=said.append)
+    assert stopped.value.signal_name == "SIGTERM"
+    assert sorted(p.stem for p in tmp_path.glob("*.started")) == ["SIM01", "SIM02"]
+    assert {p.stem: p.read_text() for p in tmp_path.glob("*.stopped")} == {
+        "SIM01": "stopped by SIGTERM", "SIM02": "stopped by SIGTERM"}
+    for pid in ("SIM01", "SIM02"):
+        assert f"{pid}: aborted: stopped by SIGTERM; data kept in {tmp_path / pid}" in said, said
+    assert not any("SIM03" in line and "aborted" in line for line in said), said
+
+
+def test_a_participant_not_started_is_not_the_stop_the_study_ends_with(tmp_path, monkeypatch):
+    # A worker handed SIM03 after SIM01's session was stopped reports "not started", and its result may
+    # reach the parent first: the study must end with SIM01's SIGTERM, not a Ctrl-C of its own.
+    import time
+
+    simstudy = _forking(monkeypatch)
+    from studyrunner.errors import StopSignal
+
+    def dry_run(protocol, pid, data_dir):
+        (tmp_path / f"{pid}.started").touch()
+        if pid == "SIM01":  # stopped once SIM02 runs (the study's stop event set); its result comes last
+            deadline = time.monotonic() + 20.0
+            while not (tmp_path / "SIM02.started").exists() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            simstudy._STOP.set()
+            time.sleep(1.0)
+            return simstudy.ParticipantRun(pid, "aborted", "stopped by SIGTERM", None, 1.0, interrupted=True,
+                                           stop_signal="SIGTERM")
+        time.sleep(0.2)
+        return simstudy.ParticipantRun(pid, "complete", None, None, 0.2)
+
+    monkeypatch.setattr(simstudy, "_dry_run", dry_run)
+    protocol = demo_protocol(tmp_path, {}, short=True, name="short")
+    said = []
+    with pytest.raises(StopSignal) as stopped:
+        simulate_sessions(protocol, simulated_participants(3), tmp_path / "data", jobs=2, progress=said.append)
+    assert stopped.value.signal_name == "SIGTERM"
+    assert said == ["participant 1/3 SIM02 complete (0.2 s)", "participant 2/3 SIM03 not started (0.0 s)",
+                    "participant 3/3 SIM01 aborted (1.0 s)"]
+
+
 def test_an_idle_worker_does_nothing_on_a_stop_signal_and_can_receive_one(monkeypatch):
     import signal
     import threading
