@@ -12,14 +12,17 @@ For each published number the result gives the estimate on all participants, the
 97.5 percentiles of the resampled estimates (a percentile 95 % interval) and, for the
 numbers the paper tested, ``significant_fraction``: the fraction of resamples whose p value
 (Benjamini-Hochberg adjusted for contrasts, as in the replication table) is below 0.05 with
-the estimate on the published side of zero. That fraction is the simulated power of a study
-of N participants like these to find the effect. Where the paper gives no side (a number
-reported as not significant, or only a bound such as "< 1 deg") it is the fraction with
-p < 0.05 on either side: for a published null, the chance of a significant result.
+the estimate on the published side of zero; a resample whose model could not be fitted
+counts as one without the effect. That fraction is the simulated power of a study of N
+participants like these to find the effect (at the effect these participants show: a
+bootstrap of one sample, not of the population). A significant bound such as "< 1 deg"
+increase has its value's side, as in the replication table. Where the paper gives no side (a
+number reported as not significant) it is the fraction with p < 0.05 on either side: for a
+published null, the chance of a significant result that contradicts it.
 """
 from __future__ import annotations
 
-__all__ = ["POWER_COLUMNS", "bootstrap_replication", "replication_of"]
+__all__ = ["POWER_COLUMNS", "bootstrap_replication", "check_bootstrap", "replication_of"]
 
 import math
 import warnings
@@ -106,15 +109,21 @@ def _estimates(metrics: pd.DataFrame, key: pd.DataFrame, seed: int,
     return estimates, p_values
 
 
-def _published_sign(published: str) -> float:
-    """+1 or -1 for a published value (``-64``, ``~-70``), NaN when it has no side: a bound
-    (``<1``, ``>0.5``), a value reported as not significant (``n.s.``, ``-14 (n.s.)``) or nothing."""
+def _published_sign(published: str, published_p: float = math.nan) -> float:
+    """+1 or -1: the side of zero of a published finding (``-64``, ``~-70``, ``<1`` with p < 0.05).
+
+    NaN when it has no side: a value reported as not significant (``n.s.``, ``-14 (n.s.)``, or a
+    published p of 0.05 or more) or nothing. A bound on a significant effect has its value's side,
+    as the replication table's ``agrees`` reads it (``published._agrees``): Section V-B-2's static
+    "< 1 deg increase" in tracking error (p = 0.015) is an increase.
+    """
     text = str(published).strip()
-    if text.startswith(("<", ">")) or "n.s." in text or text.lower() in ("", "nan"):
+    if "n.s." in text or text.lower() in ("", "nan"):
         return math.nan  # "-14 (n.s.)": reported, and not significant: no side either
-    text = text.lstrip("~")
+    if math.isfinite(published_p) and published_p >= ALPHA:
+        return math.nan
     try:
-        value = float(text)
+        value = float(text.lstrip("<>~"))
     except ValueError:
         return math.nan
     return math.copysign(1.0, value) if value != 0 else math.nan
@@ -128,6 +137,14 @@ def _significant(estimates: np.ndarray, p: np.ndarray, sign: float) -> np.ndarra
     return hit
 
 
+def check_bootstrap(resamples: int, seed: int) -> None:
+    """Refuse settings :func:`bootstrap_replication` cannot take (before a long simulation, too)."""
+    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 10:
+        raise AnalysisError(f"resamples must be a whole number >= 10, got {resamples!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise AnalysisError(f"the bootstrap seed must be a whole number >= 0, got {seed!r}")
+
+
 def bootstrap_replication(metrics: pd.DataFrame, *, resamples: int = 100, seed: int = 0,
                           progress: Callable[[str], None] | None = None, jobs: int | None = 1) -> pd.DataFrame:
     """Each published number with its estimate, percentile 95 % CI and simulated power (module docstring).
@@ -137,8 +154,7 @@ def bootstrap_replication(metrics: pd.DataFrame, *, resamples: int = 100, seed: 
     ``jobs`` worker processes share the resamples (None: one per core). ``progress`` gets a
     line per finished batch of resamples.
     """
-    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 10:
-        raise AnalysisError(f"resamples must be a whole number >= 10, got {resamples!r}")
+    check_bootstrap(resamples, seed)
     if metrics["participant"].nunique() < 2:
         raise AnalysisError(f"a bootstrap over participants needs at least 2, got {metrics['participant'].nunique()}")
     full = replication_of(metrics)
@@ -160,16 +176,23 @@ def bootstrap_replication(metrics: pd.DataFrame, *, resamples: int = 100, seed: 
 
 
 def _power_table(full: pd.DataFrame, estimates: np.ndarray, p_values: np.ndarray) -> pd.DataFrame:
-    """The interval over the resamples that gave an estimate; the fraction over those that gave a p.
+    """The interval over the resamples that gave an estimate; the fraction over all resamples.
 
-    A trial slope whose term the likelihood-ratio test dropped has no estimate but a p value
-    (the test's, >= 0.05): it counts as a resample in which the slope was not found.
+    ``resamples``: how many gave a p value (a tested number) or an estimate (a mean). A resample
+    whose model could not be fitted (no p) counts as one in which the number was not found, so
+    the fraction is over every resample, as the command's footer says; ``resamples`` below their
+    number shows how many failed. A trial slope whose term the likelihood-ratio test dropped has
+    a p value (the test's, >= 0.05) and no estimate: the slope was not found. Its interval is
+    given only when every resample kept the slope: over the ones that kept it, it would leave out
+    the small slopes and pass for an interval it is not.
     """
     out = full.copy()
     with warnings.catch_warnings():  # a number no resample could estimate has no interval: NaN
         warnings.simplefilter("ignore", RuntimeWarning)
         out["ci_low"] = np.nanpercentile(estimates, 2.5, axis=0)
         out["ci_high"] = np.nanpercentile(estimates, 97.5, axis=0)
+    partial_slope = (full["quantity"] == "slope_per_trial").to_numpy() & ~np.isfinite(estimates).all(axis=0)
+    out.loc[partial_slope, ["ci_low", "ci_high"]] = math.nan
     tested = (full["quantity"].isin(["percent_change", "difference", "slope_per_trial"])
               & (full["reference"] != "small_pouch")).to_numpy()
     counted = np.where(tested, np.isfinite(p_values), np.isfinite(estimates))
@@ -179,9 +202,9 @@ def _power_table(full: pd.DataFrame, estimates: np.ndarray, p_values: np.ndarray
         if not tested[j] or not counted[:, j].any():
             fractions.append(math.nan)
             continue
-        sign = _published_sign(row.published)
+        sign = _published_sign(row.published, float(row.published_p))
         with np.errstate(invalid="ignore"):
-            hits = _significant(estimates[counted[:, j], j], p_values[counted[:, j], j], sign)
+            hits = _significant(estimates[:, j], p_values[:, j], sign)  # no p: not significant
         fractions.append(float(hits.mean()))
     out["significant_fraction"] = fractions
     return out[list(POWER_COLUMNS)]

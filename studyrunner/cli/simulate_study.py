@@ -63,7 +63,7 @@ def _lines(power) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.pipeline import analyze  # imported here: the other commands start without it
-    from analysis.power import bootstrap_replication
+    from analysis.power import bootstrap_replication, check_bootstrap
     from analysis.published import SHIPPED_STUDIES
     from analysis.tables import write_csv
     from studyrunner.errors import StudyRunnerError
@@ -73,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.participants < 2:
         raise StudyRunnerError(f"--participants must be at least 2 to size a study, got {args.participants}")
+    check_bootstrap(args.resamples, args.seed)  # before the dry runs, not after them
     participants = simulated_participants(args.participants)
     _check_out(args.out)
     data_dir, results_dir = args.out / "data", args.out / "results"
@@ -99,9 +100,13 @@ def run(args: argparse.Namespace) -> int:
                                       progress=progress, jobs=args.jobs)
     table = write_csv(power, results_dir / "tables" / "simulated_power.csv")
     print("\n".join(_lines(power)))
+    unfitted = power.loc[power["significant_fraction"].notna() & (power["resamples"] < args.resamples)]
+    for row in unfitted.itertuples(index=False):
+        print(f"{row.metric} {row.trajectory} {row.condition}: {args.resamples - row.resamples} of {args.resamples} "
+              "resamples could not be fitted (counted as not significant)")
     print(f"significant: the fraction of {args.resamples} bootstrap resamples of the participants in which "
-          "the number reaches p < 0.05 on the paper's side of zero, the simulated power (where the paper "
-          "gives no side, n.s. or a bound, on either side)")
+          "the number reaches p < 0.05 on the paper's side of zero, the simulated power (for a number the "
+          "paper reports as n.s., on either side: the chance of contradicting it)")
     print(f"table: {table}")
     print(f"report: {result.report}")
     return 0

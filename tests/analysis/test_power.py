@@ -27,12 +27,14 @@ from analysis.power import (
 from analysis.sessions import load_sessions
 
 
-@pytest.mark.parametrize(("published", "sign"), [
-    ("-64", -1.0), ("12", 1.0), ("~-70", -1.0), ("-14 (n.s.)", math.nan), ("n.s.", math.nan), ("<1", math.nan),
-    (">0.5", math.nan), ("", math.nan), ("0", math.nan), ("nan", math.nan),
+@pytest.mark.parametrize(("published", "published_p", "sign"), [
+    ("-64", math.nan, -1.0), ("12", math.nan, 1.0), ("~-70", math.nan, -1.0), ("-14 (n.s.)", math.nan, math.nan),
+    ("n.s.", math.nan, math.nan), ("", math.nan, math.nan), ("0", math.nan, math.nan), ("nan", math.nan, math.nan),
+    # a significant bound has its value's side: Section V-B-2's "< 1 deg increase" (p = 0.015)
+    ("<1", 0.015, 1.0), (">0.5", math.nan, 1.0), ("-8", 0.2, math.nan),
 ])
-def test_the_published_side_of_zero(published, sign):
-    got = _published_sign(published)
+def test_the_published_side_of_zero(published, published_p, sign):
+    got = _published_sign(published, published_p)
     assert (math.isnan(got) and math.isnan(sign)) or got == sign
 
 
@@ -44,7 +46,7 @@ def test_a_resample_draws_as_many_participants_each_with_all_its_rows(rows, seed
     sample = _resample(metrics, np.array(sorted(metrics["participant"].unique())), np.random.default_rng(seed))
     assert sample["participant"].nunique() == len(rows)  # a participant drawn twice is two participants
     for label, got in sample.groupby("participant"):
-        original = label.split("b")[0]
+        original = label.rsplit("b", 1)[0]
         expected = metrics.loc[metrics["participant"] == original, "value"].to_numpy()
         np.testing.assert_array_equal(got["value"].to_numpy(), expected)
 
@@ -63,8 +65,8 @@ def test_the_fraction_counts_significant_resamples_on_the_published_side():
     table = _power_table(_full("percent_change", "-64"), estimates, p_values)
     assert list(table.columns) == list(POWER_COLUMNS)
     row = table.iloc[0]
-    assert row["significant_fraction"] == pytest.approx(2 / 4)  # two of the four valid: -40 and -60
-    assert row["resamples"] == 4
+    assert row["significant_fraction"] == pytest.approx(2 / 5)  # -40 and -60; the unfitted one is not found
+    assert row["resamples"] == 4  # resamples that gave a p
     assert row["ci_low"] == pytest.approx(np.percentile([-40, -60, -10, 5], 2.5))
     assert row["ci_high"] == pytest.approx(np.percentile([-40, -60, -10, 5], 97.5))
 
@@ -84,7 +86,21 @@ def test_a_dropped_trial_slope_counts_as_a_resample_without_the_slope():
     table = _power_table(_full("slope_per_trial", "-0.448", reference=""), estimates, p_values)
     assert table.iloc[0]["significant_fraction"] == pytest.approx(0.3)
     assert table.iloc[0]["resamples"] == 10
-    assert table.iloc[0]["ci_low"] == pytest.approx(-0.9)  # over the resamples that kept the slope
+    assert math.isnan(table.iloc[0]["ci_low"]) and math.isnan(table.iloc[0]["ci_high"])  # not over 3 of 10
+
+
+def test_a_trial_slope_every_resample_kept_has_its_interval():
+    estimates = np.array([[-0.9], [-0.5], [-0.2], [-1.1]])
+    table = _power_table(_full("slope_per_trial", "-0.448", reference=""), estimates, np.full((4, 1), 0.01))
+    assert table.iloc[0]["ci_low"] == pytest.approx(np.percentile(estimates, 2.5))
+    assert table.iloc[0]["ci_high"] == pytest.approx(np.percentile(estimates, 97.5))
+
+
+def test_a_significant_bound_counts_its_side_only():
+    # "static increases the tracking error by < 1 deg" (p = 0.015): a significant decrease is not the finding
+    full = _full("difference", "<1").assign(published_p=0.015)
+    table = _power_table(full, np.array([[-0.4], [0.3], [0.5]]), np.array([[0.001], [0.01], [0.3]]))
+    assert table.iloc[0]["significant_fraction"] == pytest.approx(1 / 3)
 
 
 def test_a_mean_has_an_interval_and_no_fraction():
@@ -97,6 +113,8 @@ def test_too_few_resamples_or_participants_are_refused():
     metrics = pd.DataFrame({"participant": ["P1", "P1"]})
     with pytest.raises(AnalysisError, match="resamples"):
         bootstrap_replication(metrics, resamples=5)
+    with pytest.raises(AnalysisError, match="seed must be a whole number >= 0, got -1"):
+        bootstrap_replication(metrics, resamples=10, seed=-1)
     with pytest.raises(AnalysisError, match="at least 2"):
         bootstrap_replication(metrics, resamples=10)
 

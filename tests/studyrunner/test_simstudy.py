@@ -82,6 +82,20 @@ def test_the_command_refuses_one_participant_before_running_any(tmp_path, capsys
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize(("option", "value", "words"), [
+    ("--seed", "-1", "seed must be a whole number >= 0, got -1"),
+    ("--resamples", "5", "resamples must be a whole number >= 10, got 5"),
+])
+def test_the_command_refuses_bootstrap_settings_before_running_anyone(tmp_path, capsys, option, value, words):
+    # the bootstrap comes last: a setting it cannot take used to fail after the whole simulation
+    protocol = demo_protocol(tmp_path, {}, short=True, name="short")
+    assert main(["simulate-study", str(protocol), "--participants", "2", option, value,
+                 "--out", str(tmp_path / "out")]) == 2
+    lines = error_lines(capsys.readouterr().err)
+    assert len(lines) == 1 and words in lines[0], lines
+    assert not (tmp_path / "out").exists()
+
+
 def test_ctrl_c_in_one_participant_s_session_stops_the_study(tmp_path, monkeypatch):
     import studyrunner.simstudy as simstudy
 
