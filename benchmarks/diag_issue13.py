@@ -23,6 +23,8 @@ narrow-band 8-12 Hz torque to the person's command (physiological tremor),
 ``--angle-noise-deg`` white noise on the angle the law sees, ``--deadband-kpa`` a
 regulator deadband on the command, ``--flow-tau-s`` and ``--coupling-tau-s`` other time constants of
 the air flow and the soft coupling, ``--slew-kpa-s`` a rate limit on the pressure command,
+``--flow-max-kpa-s`` choked flow (a rate limit on the pouch pressure itself, after the regulator),
+``--flow-knee-kpa`` orifice flow (linear for small pressure drops, as their square root beyond),
 ``--person FIELD=SCALE ...`` a participant parameter scaled (the person's controller is rebuilt), and
 ``--k-floor F`` the person's learned stiffness kept above F times the true load. A changed chain is
 not re-identified: the session's models stay, so only the static law's numbers stay meaningful.
@@ -61,6 +63,38 @@ def load_session(session_dir: Path):
     models = load_models(model_file, dt_s=1.0 / RATE_HZ)
     rng = manifest["user_pressure_range_kpa"]
     return manifest["participant_id"], models, (-rng["ext"], rng["flex"])
+
+
+def _patch_flow(args) -> None:
+    """Swap the air-flow lag of ``PlantEngine.advance`` for a nonlinear flow law (what-if only).
+
+    ``--flow-max-kpa-s R``: choked flow, the pouch pressure changes at most R kPa/s.
+    ``--flow-knee-kpa D``: orifice flow, the flow rises as the pressure drop d for d << D and
+    as sqrt(d) beyond (effective time constant ``tau sqrt(1 + |d|/D)``).
+    """
+    import inspect
+    import textwrap
+
+    from hardware.sim import physics
+
+    src = textwrap.dedent(inspect.getsource(physics.PlantEngine.advance))
+    for side in ("f", "e"):
+        old = f"pp_{side} += a_flow * (pr_{side} - pp_{side})"
+        new = f"d_ = pr_{side} - pp_{side}\n"
+        if args.flow_knee_kpa is not None:
+            new += f"d_ = d_ / math.sqrt(1.0 + abs(d_) * {1.0 / args.flow_knee_kpa!r})\n"
+        new += "d_ *= a_flow\n"
+        if args.flow_max_kpa_s is not None:
+            r = args.flow_max_kpa_s * 0.001
+            new += f"d_ = {r!r} if d_ > {r!r} else (-{r!r} if d_ < -{r!r} else d_)\n"
+        new += f"pp_{side} += d_"
+        if old not in src:
+            raise SystemExit("diag: PlantEngine.advance has no air-flow line to patch")
+        indent = next(line[: len(line) - len(line.lstrip())] for line in src.splitlines() if old in line)
+        src = src.replace(old, new.replace("\n", "\n" + indent))
+    ns: dict = {}
+    exec(compile(src, "<patched advance>", "exec"), vars(physics), ns)
+    physics.PlantEngine.advance = ns["advance"]
 
 
 def make_rig(pid: str, clock: SimClock, args) -> SimulatedRig:
@@ -200,11 +234,15 @@ def main() -> None:
     ap.add_argument("--deadband-kpa", type=float, default=0.0)
     ap.add_argument("--flow-tau-s", type=float, default=None)
     ap.add_argument("--coupling-tau-s", type=float, default=None)
+    ap.add_argument("--flow-max-kpa-s", type=float, default=None, help="choked flow: pouch pressure rate limit")
+    ap.add_argument("--flow-knee-kpa", type=float, default=None, help="orifice flow: sqrt law beyond this drop")
     ap.add_argument("--slew-kpa-s", type=float, default=None, help="rate limit of the pressure command (kPa/s)")
     ap.add_argument("--person", nargs="*", default=[], help="FIELD=SCALE: a participant parameter times SCALE")
     ap.add_argument("--k-floor", type=float, default=None, help="learned stiffness kept above this fraction of the true load")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
+    if args.flow_max_kpa_s is not None or args.flow_knee_kpa is not None:
+        _patch_flow(args)
     pid, models, u_range = load_session(args.session)
     laws = {c: make_law(c, models, alpha=0.3, lpv_gamma=0.83, lpv_lower_deg=5, lpv_upper_deg=10, u_range_kpa=u_range)
             for c in ("none", "static", "dynamic", "dynamic_nolpv")}
