@@ -107,13 +107,39 @@ def _context() -> multiprocessing.context.BaseContext:
     return context
 
 
+def _start_forkserver(context: multiprocessing.context.BaseContext) -> None:
+    """Start the forkserver with the stop signals blocked, so that nothing interrupts its start-up.
+
+    It is a fresh interpreter: a Ctrl-C to the group while it started printed Python's "Fatal
+    Python error: init_import_site" (or a traceback from its first import) under the command's
+    one line. Blocked, the signal waits until :mod:`analysis._forkserver_signals` (its first
+    import) gives it the default action and unblocks it: the server then ends quietly. The
+    resource tracker it starts first protects itself, and unblocks SIGINT and SIGTERM in this
+    thread on the way: hence the second block.
+    """
+    if context.get_start_method() != "forkserver" or not hasattr(signal, "pthread_sigmask"):
+        return
+    from multiprocessing import forkserver, resource_tracker
+
+    numbers = {getattr(signal, name) for name in STOP_SIGNALS if hasattr(signal, name)}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, numbers)
+    try:
+        resource_tracker.ensure_running()
+        signal.pthread_sigmask(signal.SIG_BLOCK, numbers)
+        forkserver.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 @contextmanager
 def worker_pool(jobs: int) -> Iterator[Executor]:
     """An executor of ``jobs`` processes (:class:`InProcess` for 1); shut down, waiting, on the way out."""
     if jobs <= 1:
         yield InProcess()
         return
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=_context(), initializer=quiet_worker)
+    context = _context()
+    _start_forkserver(context)
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=quiet_worker)
     try:
         yield pool
     finally:

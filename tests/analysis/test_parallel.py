@@ -147,3 +147,40 @@ def test_ctrl_c_while_the_forkserver_imports_the_analysis_leaves_no_traceback():
     assert re.search(r"^phases (default )?caught default$", run.stdout, re.M), run.stdout + run.stderr  # quiet importing
     assert "Traceback" not in run.stderr, run.stderr
     assert "parent interrupted" in run.stdout, run.stdout + run.stderr
+
+
+# A Ctrl-C that reaches the forkserver while its interpreter starts (Python's handler already set,
+# the analysis not yet imported): the server used to print "Fatal Python error: init_import_site" or
+# a KeyboardInterrupt traceback. Started with the stop signals blocked, it ends quietly by the signal.
+_CTRL_C_STARTING_FORKSERVER = textwrap.dedent("""
+    import os, re, signal, sys, threading, time
+    from multiprocessing import forkserver
+    from analysis import parallel
+
+    threading.Thread(target=time.sleep, args=(60,), daemon=True).start()  # the forkserver context
+    context = parallel._context()
+    assert context.get_start_method() == "forkserver", context
+    parallel._start_forkserver(context)
+    pid = forkserver._forkserver._forkserver_pid
+    bit = 1 << (signal.SIGINT - 1)
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:  # until Python's own SIGINT handler is installed in the server
+        status = open(f"/proc/{pid}/status").read()
+        if int(re.search(r"SigCgt:\\s*([0-9a-f]+)", status).group(1), 16) & bit:
+            break
+        time.sleep(0.001)
+    blocked = bool(int(re.search(r"SigBlk:\\s*([0-9a-f]+)", status).group(1), 16) & bit)
+    os.kill(pid, signal.SIGINT)
+    _, wait_status = os.waitpid(pid, 0)
+    print("blocked at start-up", blocked, "ended by", os.WTERMSIG(wait_status) if os.WIFSIGNALED(wait_status) else
+          f"exit {os.WEXITSTATUS(wait_status)}", flush=True)
+""")
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads the forkserver's signal state in /proc (Linux)")
+def test_ctrl_c_while_the_forkserver_starts_ends_it_quietly():
+    env = {**os.environ, "PYTHONPATH": os.getcwd(), "MPLBACKEND": "Agg"}
+    run = subprocess.run([sys.executable, "-c", _CTRL_C_STARTING_FORKSERVER], capture_output=True, text=True,
+                         timeout=60, env=env)
+    assert run.stdout.strip() == f"blocked at start-up True ended by {int(signal.SIGINT)}", run.stdout + run.stderr
+    assert run.stderr == "", run.stderr
