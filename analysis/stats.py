@@ -52,9 +52,9 @@ MIN_N = 3
 DZ_CI_LEVEL = 0.95
 """Coverage of the confidence interval of Cohen's d_z."""
 
-EXACT_WILCOXON_MAX_N = 50
-"""Largest number of non-zero differences for which the exact Wilcoxon null
-distribution is used (as R's ``wilcox.test`` and scipy's ``method="auto"``)."""
+EXACT_WILCOXON_BELOW_N = 50
+"""The exact Wilcoxon null distribution is used below this many non-zero differences, when
+none are zero and none tie (R's ``wilcox.test``, ``exact = NULL``)."""
 
 
 class DegenerateInputWarning(UserWarning):
@@ -125,10 +125,15 @@ def _wilcoxon(d: np.ndarray) -> tuple[float, float, str]:
     nonzero = d[d != 0.0]
     n_zero = int(d.size - nonzero.size)
     ties = np.unique(np.abs(nonzero)).size < nonzero.size
-    exact = nonzero.size <= EXACT_WILCOXON_MAX_N and not ties
-    method = "exact" if exact else "approx"
-    result = sps.wilcoxon(d, zero_method="wilcox", method=method)
-    note = "exact p" if exact else "normal approximation (ties or n > 50)"
+    exact = nonzero.size < EXACT_WILCOXON_BELOW_N and not ties and not n_zero
+    if exact:
+        result = sps.wilcoxon(d, zero_method="wilcox", method="exact")
+        note = "exact p"
+    else:  # R: the zeros dropped, tie-corrected variance, continuity correction
+        result = sps.wilcoxon(d, zero_method="wilcox", method="asymptotic", correction=True)
+        why = ", ".join(w for w, on in (("ties", ties), ("zero differences", n_zero),
+                                         (f"n >= {EXACT_WILCOXON_BELOW_N}", not (ties or n_zero))) if on)
+        note = f"normal approximation with continuity correction ({why})"
     if n_zero:
         note += f"; {n_zero} zero difference(s) dropped"
     return float(result.statistic), float(result.pvalue), note
@@ -230,10 +235,10 @@ def paired_test(
 
     .. math:: t = \\frac{\\bar d}{s_d / \\sqrt{n}}, \\quad \\nu = n - 1,
 
-    otherwise the Wilcoxon signed-rank test (zero differences dropped, the
-    Wilcoxon convention; exact null distribution for up to 50 non-zero
-    differences without ties, else the normal approximation with tie
-    correction and no continuity correction, as scipy's defaults). Both are
+    otherwise the Wilcoxon signed-rank test as R's ``wilcox.test(x, y, paired =
+    TRUE)``: zero differences dropped; the exact null distribution for fewer than
+    50 non-zero differences when none is zero and none tie, else the normal
+    approximation with tie-corrected variance and continuity correction. Both are
     two-sided. If the differences are all equal but not zero, normality cannot
     be tested and the Wilcoxon test is used.
 

@@ -117,9 +117,9 @@ def test_alpha_moves_the_choice():
     row = paired_test(X_A, Y_A, alpha=0.3).iloc[0]
     assert row["test"] == "wilcoxon"
     assert "< 0.3" in row["reason"]
-    assert "normal approximation" in row["reason"]  # |differences| have ties
-    reference = sps.wilcoxon(X_A, Y_A, method="approx")
-    assert row["p_unc"] == pytest.approx(reference.pvalue, rel=RTOL)
+    assert "normal approximation with continuity correction (ties)" in row["reason"]  # |differences| tie
+    # R: wilcox.test(x_a, y_a, paired = TRUE) -> V = 78, p = 0.00249720955144 (stats_reference.R, F)
+    assert row["p_unc"] == pytest.approx(0.00249720955144, rel=1e-9)
 
 
 def test_nan_pairs_dropped_and_counted():
@@ -137,7 +137,21 @@ def test_zero_differences_dropped_by_wilcoxon():
     row = paired_test(x, y).iloc[0]
     assert row["test"] == "wilcoxon"
     assert "2 zero difference(s) dropped" in row["reason"]
-    assert row["p_unc"] == pytest.approx(sps.wilcoxon(X_B, Y_B).pvalue, rel=RTOL)
+    # with zeros R leaves the exact distribution (of the 12 others: p = 0.00928) for the normal one:
+    # R: wilcox.test(x_d, y_d, paired = TRUE) -> V = 71, p = 0.0134711970182 (stats_reference.R, D)
+    assert "normal approximation with continuity correction (zero differences)" in row["reason"]
+    assert row["statistic"] == 7.0
+    assert row["p_unc"] == pytest.approx(0.0134711970182, rel=1e-9)
+
+
+def test_tied_differences_take_r_s_normal_approximation_with_continuity_correction():
+    # the first two |differences| tie: R's default p (0.0526) is above 0.05 where the uncorrected one
+    # (0.0467) was below. R: wilcox.test(x_c, y_c, paired = TRUE) -> V = 47, p = 0.0526332123314
+    x = 0.2 + np.array([0.01, 0.01, 0.03, 0.04, 0.05, 0.06, 0.07, -0.08, 0.09, 0.50])
+    row = paired_test(x, np.full(10, 0.2)).iloc[0]
+    assert row["test"] == "wilcoxon"
+    assert row["statistic"] == 8.0  # min(V, 55 - V)
+    assert row["p_unc"] == pytest.approx(0.0526332123314, rel=1e-9)
 
 
 def test_constant_nonzero_differences_use_wilcoxon():
@@ -145,11 +159,10 @@ def test_constant_nonzero_differences_use_wilcoxon():
     row = paired_test(x, x - 0.5).iloc[0]
     assert row["test"] == "wilcoxon" and np.isnan(row["p_shapiro"])
     assert "normality not testable" in row["reason"]
-    # all |differences| tie, so the normal approximation with tie correction runs
-    # (scipy's and R's convention); W+ = 15 of max 15, W- = 0
+    # all |differences| tie, so the normal approximation runs; W+ = 15 of max 15, W- = 0
+    # R: wilcox.test(x_e, x_e - 0.5, paired = TRUE) -> V = 15, p = 0.036888425707 (stats_reference.R, E)
     assert "normal approximation" in row["reason"] and row["statistic"] == 0.0
-    reference = sps.wilcoxon(x, x - 0.5, method="approx")
-    assert row["p_unc"] == pytest.approx(reference.pvalue, rel=RTOL)
+    assert row["p_unc"] == pytest.approx(0.036888425707, rel=1e-9)
 
 
 @pytest.mark.parametrize(

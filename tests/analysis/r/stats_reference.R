@@ -25,3 +25,23 @@ cat(sprintf("wilcox.test(x_b, y_b, paired=TRUE, exact=TRUE): V=%g min(V, n(n+1)/
 p <- c(0.01, 0.04, 0.03, 0.005, 0.2, NA, 0.04)
 cat("p.adjust(c(0.01, 0.04, 0.03, 0.005, 0.2, NA, 0.04), 'BH'):",
     sprintf("%.12g", p.adjust(p, method = "BH")), "\n")
+
+# C: ties among the |differences| (the first two), no zeros, 10 participants: R leaves the exact
+# distribution for the normal approximation with continuity correction (its default, correct = TRUE)
+x_c <- 0.2 + c(0.01, 0.01, 0.03, 0.04, 0.05, 0.06, 0.07, -0.08, 0.09, 0.50)
+y_c <- rep(0.2, 10)
+w <- suppressWarnings(wilcox.test(x_c, y_c, paired = TRUE))
+cat(sprintf("wilcox.test(x_c, y_c, paired=TRUE): V=%g p=%.12g\n", w$statistic, w$p.value))
+# D: data set B with two zero differences added: R drops them and, with zeros, uses the
+# normal approximation with continuity correction too
+x_d <- c(x_b, 0.5, 0.6)
+y_d <- c(y_b, 0.5, 0.6)
+w <- suppressWarnings(wilcox.test(x_d, y_d, paired = TRUE))
+cat(sprintf("wilcox.test(x_d, y_d, paired=TRUE): V=%g p=%.12g\n", w$statistic, w$p.value))
+# E: all five differences equal (0.5): every |difference| ties
+x_e <- c(1, 2, 3, 4, 5)
+w <- suppressWarnings(wilcox.test(x_e, x_e - 0.5, paired = TRUE))
+cat(sprintf("wilcox.test(x_e, x_e - 0.5, paired=TRUE): V=%g p=%.12g\n", w$statistic, w$p.value))
+# F: data set A at alpha = 0.3 (its |differences| tie)
+w <- suppressWarnings(wilcox.test(x_a, y_a, paired = TRUE))
+cat(sprintf("wilcox.test(x_a, y_a, paired=TRUE): V=%g p=%.12g\n", w$statistic, w$p.value))
