@@ -172,12 +172,31 @@ class _Drawing(Executor):
         return self._pool.submit(figures.drawn_as, self._formats, fn, *args, **kwargs)
 
 
+def _refuse_pooled_kinds(sessions: list[SessionData], data_dir: Path) -> None:
+    """Real and simulated sessions of one study are analysed into separate results.
+
+    The statistics are fitted per (study, simulated, actuator) (:data:`GROUP_COLUMNS`), but the
+    condition means of ``summary.md``, the figures and the replication table are per study: with
+    both kinds under ``--include-simulated`` they would pool real people with simulated ones.
+    """
+    kinds: dict[str, set[bool]] = {}
+    for session in sessions:
+        kinds.setdefault(str(session.study_id), set()).add(bool(session.simulated))
+    mixed = sorted(study for study, seen in kinds.items() if len(seen) == 2)
+    if mixed:
+        raise AnalysisError(
+            f"{data_dir} holds real and simulated sessions of {', '.join(mixed)}: their means, figures and "
+            "replication would pool real and simulated participants; analyse the simulated sessions from a "
+            "folder of their own")
+
+
 def _analyze(data_dir: Path, out_dir: Path, options: _Options, step: ProgressCallback,
              workers: int) -> AnalysisResult:
     step("sessions: searching")
     sessions, exclusions = load_sessions(data_dir, include_simulated=options.include_simulated,
                                          include_partial=options.include_partial)
     step(f"sessions: {len(sessions)} found")
+    _refuse_pooled_kinds(sessions, data_dir)
     with worker_pool(workers) as workers_pool:
         pool = _Drawing(workers_pool, options.figure_formats)
         passes = _session_passes(pool, sessions, step)

@@ -327,3 +327,14 @@ def test_an_unknown_inference_method_is_refused_before_anything_is_read(tmp_path
 
     with pytest.raises(AnalysisError, match="inference must be one of"):
         analyze(tmp_path / "no such folder", tmp_path / "out", inference="kenward-roger")
+
+
+def test_real_and_simulated_sessions_of_one_study_are_not_pooled(tmp_path):
+    # the tests are per (study, simulated, actuator), but summary.md, the figures and the replication
+    # table are per study: under --include-simulated they pooled dry runs with real people
+    data = tmp_path / "data"
+    build_study1(data, participants=("01", "02"))
+    build_study1(data, participants=("03",), simulated=True)
+    with pytest.raises(AnalysisError, match="holds real and simulated sessions of study1_model_comparison"):
+        analyze(data, tmp_path / "results", include_simulated=True, figure_formats=())
+    assert not (tmp_path / "results").exists()
