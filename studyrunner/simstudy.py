@@ -193,6 +193,11 @@ def _start_helpers(context: multiprocessing.context.BaseContext) -> None:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
+def _ended(futures: list) -> list[list[ParticipantRun]]:
+    """The results of the participants among ``futures`` that ran to an end (a shut-down pool's)."""
+    return [f.result() for f in futures if f.done() and not f.cancelled() and f.exception() is None]
+
+
 def simulate_sessions(protocols: Path | Sequence[Path], participants: list[str], data_dir: Path, *,
                       jobs: int | None = None,
                       progress: Callable[[str], None] | None = None) -> list[ParticipantRun]:
@@ -214,18 +219,31 @@ def simulate_sessions(protocols: Path | Sequence[Path], participants: list[str],
     workers = default_jobs() if jobs is None else jobs
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise StudyRunnerError(f"--jobs must be a positive number of worker processes, got {jobs!r}")
-    say = progress or (lambda message: None)
     args = [(tuple(str(p) for p in paths), pid, str(data_dir)) for pid in participants]
-    runs: dict[str, list[ParticipantRun]] = {}
+    tally = _Tally(paths, len(participants), progress or (lambda message: None))
+    if workers == 1 or len(participants) == 1:
+        for call in args:
+            tally.finished(_participant(*call))
+    else:
+        _run_in_pool(args, min(workers, len(participants)), tally)
+    return [run for pid in participants for run in tally.runs[pid]]
 
-    def finished(sessions: list[ParticipantRun]) -> None:
-        report(sessions)
+
+class _Tally:
+    """The participants' runs as they end, one progress line each (and one per stopped session)."""
+
+    def __init__(self, paths: tuple, n_participants: int, say: Callable[[str], None]) -> None:
+        self.paths, self.n, self.say = paths, n_participants, say
+        self.runs: dict[str, list[ParticipantRun]] = {}
+
+    def finished(self, sessions: list[ParticipantRun]) -> None:
+        self.report(sessions)
         if sessions[-1].interrupted:  # a stop (Ctrl-C, SIGTERM, SIGHUP) ended that session: the study ends with it
             raise sessions[-1].stop_error()
 
-    def report(sessions: list[ParticipantRun]) -> None:
-        pid = sessions[0].participant_id
-        runs[pid] = sessions
+    def report(self, sessions: list[ParticipantRun]) -> None:
+        pid, paths = sessions[0].participant_id, self.paths
+        self.runs[pid] = sessions
         wall = sum(r.wall_s for r in sessions)
         if all(r.status == "complete" for r in sessions) and len(sessions) == len(paths):
             status = "complete"
@@ -233,38 +251,34 @@ def simulate_sessions(protocols: Path | Sequence[Path], participants: list[str],
             status = sessions[0].status
         else:
             status = "; ".join(f"{Path(p).stem} {r.status}" for p, r in zip(paths, sessions, strict=False))
-        say(f"participant {len(runs)}/{len(participants)} {pid} {status} ({wall:.1f} s)")
+        self.say(f"participant {len(self.runs)}/{self.n} {pid} {status} ({wall:.1f} s)")
         for run in sessions:
             if run.status != "complete" and run.path is not None:
-                say(f"{pid}: {run.status}: {run.reason}; data kept in {run.path}")
+                self.say(f"{pid}: {run.status}: {run.reason}; data kept in {run.path}")
 
-    if workers == 1 or len(participants) == 1:
-        for call in args:
-            finished(_participant(*call))
-    else:
-        context = _context()
-        _start_helpers(context)
-        stop = context.Event()
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(participants)), mp_context=context,
-                                   initializer=_worker_start, initargs=(stop,))
-        submitted = [pool.submit(_participant, *call) for call in args]
-        try:
-            pending = set(submitted)
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for future in sorted(done, key=submitted.index):  # in id order, as with one process
-                    finished(future.result())
-        except BaseException as error:  # Ctrl-C, a stop signal or a worker's failure: nobody else starts
-            stop.set()
-            if isinstance(error, KeyboardInterrupt):
-                _interrupt_workers(pool, exit_code(error) - 128)  # the signal behind it (SIGINT for Ctrl-C)
-            pool.shutdown(wait=True, cancel_futures=True)
-            for future in submitted:  # how the sessions still running ended (stopped: resumable, data kept)
-                if future.done() and not future.cancelled() and future.exception() is None:
-                    sessions = future.result()
-                    if sessions[0].participant_id not in runs:
-                        report(sessions)
-            raise
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
-    return [run for pid in participants for run in runs[pid]]
+
+def _run_in_pool(args: list[tuple], workers: int, tally: _Tally) -> None:
+    """Each participant on one of ``workers`` processes; a stop or a failure ends them all in order."""
+    context = _context()
+    _start_helpers(context)
+    stop = context.Event()
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_start,
+                               initargs=(stop,))
+    submitted = [pool.submit(_participant, *call) for call in args]
+    try:
+        pending = set(submitted)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in sorted(done, key=submitted.index):  # in id order, as with one process
+                tally.finished(future.result())
+    except BaseException as error:  # Ctrl-C, a stop signal or a worker's failure: nobody else starts
+        stop.set()
+        if isinstance(error, KeyboardInterrupt):
+            _interrupt_workers(pool, exit_code(error) - 128)  # the signal behind it (SIGINT for Ctrl-C)
+        pool.shutdown(wait=True, cancel_futures=True)
+        for sessions in _ended(submitted):  # how the sessions still running ended (stopped: resumable)
+            if sessions[0].participant_id not in tally.runs:
+                tally.report(sessions)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
