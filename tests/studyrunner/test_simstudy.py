@@ -369,7 +369,7 @@ _HANG_UP = """
 import sys, threading, time
 threading.Thread(target=time.sleep, args=(600,), daemon=True).start()
 from studyrunner.cli.main import main
-sys.exit(main(["simulate-study", sys.argv[1], "--participants", "3", "--jobs", "2", "--resamples", "2",
+sys.exit(main(["simulate-study", sys.argv[1], "--participants", "3", "--jobs", "2", "--resamples", "10",
                "--out", sys.argv[2]]))
 """
 
