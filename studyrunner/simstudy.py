@@ -122,10 +122,10 @@ def _participant(protocols: tuple[str, ...], participant_id: str, data_dir: str)
 
     Each session runs under :class:`~studyrunner.interrupts.StopSignals`, as under the command
     line: a stop signal vents, aborts the trial and leaves the session resumable, with the
-    signal as its reason, and the run records which signal it was. Once a session was stopped so, or the parent stopped the
-    study, the study's stop event (``_STOP``) is set and no worker starts another participant:
-    a process pool hands the next participant to a worker before the parent knows, so
-    cancelling what has not been handed out is not enough.
+    signal as its reason, and the run records which signal it was. Once a session was stopped
+    so, or the parent stopped the study, the study's stop event (``_STOP``) is set and no worker
+    starts another participant: a process pool hands the next participant to a worker before
+    the parent knows, so cancelling what has not been handed out is not enough.
     """
     in_worker = _STOP is not None
     runs: list[ParticipantRun] = []
