@@ -29,6 +29,11 @@ if hasattr(signal, "SIGHUP") and signal.getsignal(signal.SIGHUP) is signal.SIG_I
     # inherit that, and a session started ignoring SIGHUP keeps ignoring it (studyrunner.interrupts),
     # so the tests that close a session's "terminal" would wait for nothing. Tests start from a terminal's state.
     signal.signal(signal.SIGHUP, signal.SIG_DFL)
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    # The suite run as a background job of a non-interactive shell (`cmd &` in a script), which starts
+    # it ignoring SIGINT: the Ctrl-C tests would send theirs to sessions and workers that ignore it. As
+    # from a terminal, Python's own handler (the processes the tests start then take theirs as usual).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 CHILD_TIMEOUT_S = 20.0
 
