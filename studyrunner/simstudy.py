@@ -44,10 +44,13 @@ class ParticipantRun:
     reason: str | None
     path: str | None
     wall_s: float
-    interrupted: bool = False
-    """The session was stopped by Ctrl-C or a stop signal: the study stops with it."""
     stop_signal: str | None = None
     """The signal that stopped it (``SIGINT`` for Ctrl-C, ``SIGTERM``, ``SIGHUP``), when one did."""
+
+    @property
+    def interrupted(self) -> bool:
+        """The session was stopped by Ctrl-C or a stop signal: the study stops with it."""
+        return self.stop_signal is not None
 
     def stop_error(self) -> KeyboardInterrupt:
         """What the study stops with after this session: the signal that stopped it, as the command line."""
@@ -83,7 +86,7 @@ def _dry_run(protocol: str, participant_id: str, data_dir: str) -> ParticipantRu
     except StudyRunnerError as error:
         return ParticipantRun(participant_id, "failed", str(error), None, time.perf_counter() - started)
     return ParticipantRun(participant_id, outcome.status, outcome.reason, str(outcome.path),
-                          time.perf_counter() - started, interrupted=outcome.interrupted)
+                          time.perf_counter() - started)
 
 
 _STOP: Any = None
@@ -135,7 +138,7 @@ def _participant(protocols: tuple[str, ...], participant_id: str, data_dir: str)
         with StopSignals() as signals:  # in this process (jobs=1) too: SIGTERM must stop the study, not the session
             runs.append(_dry_run(protocol, participant_id, data_dir))
         if signals.received is not None:  # later signals do nothing, as in an idle worker
-            runs[-1] = replace(runs[-1], interrupted=True, stop_signal=signals.received.name)
+            runs[-1] = replace(runs[-1], stop_signal=signals.received.name)
         if runs[-1].interrupted:
             if in_worker:
                 _STOP.set()

@@ -103,7 +103,7 @@ def test_ctrl_c_in_one_participant_s_session_stops_the_study(tmp_path, monkeypat
 
     def interrupted_first(protocol, pid, data_dir):
         calls.append(pid)
-        return simstudy.ParticipantRun(pid, "aborted", "operator abort (Ctrl-C)", None, 0.1, interrupted=True)
+        return simstudy.ParticipantRun(pid, "aborted", "operator abort (Ctrl-C)", None, 0.1, stop_signal="SIGINT")
 
     monkeypatch.setattr(simstudy, "_dry_run", interrupted_first)
     protocol = demo_protocol(tmp_path, {}, short=True, name="short")
@@ -151,7 +151,7 @@ def test_an_interrupted_session_stops_the_participant_and_the_study(tmp_path, mo
     def second_interrupted(protocol, pid, data_dir):
         calls.append((Path(protocol).stem, pid))
         return simstudy.ParticipantRun(pid, "aborted", "operator abort (Ctrl-C)", None, 0.1,
-                                       interrupted=Path(protocol).stem == "second")
+                                       stop_signal="SIGINT" if Path(protocol).stem == "second" else None)
 
     monkeypatch.setattr(simstudy, "_dry_run", second_interrupted)
     first = demo_protocol(tmp_path, {}, short=True, name="short")
@@ -184,7 +184,7 @@ def test_after_an_interrupted_session_no_queued_participant_starts(tmp_path, mon
         (tmp_path / f"{pid}.started").touch()
         if pid == "SIM01":
             time.sleep(0.3)
-            return simstudy.ParticipantRun(pid, "aborted", "operator abort (Ctrl-C)", None, 0.3, interrupted=True)
+            return simstudy.ParticipantRun(pid, "aborted", "operator abort (Ctrl-C)", None, 0.3, stop_signal="SIGINT")
         time.sleep(2.0 if pid == "SIM02" else 0.0)
         return simstudy.ParticipantRun(pid, "complete", None, None, 2.0)
 
@@ -210,7 +210,7 @@ def test_a_stop_of_the_parent_alone_stops_the_running_sessions_and_starts_no_oth
             time.sleep(30.0)
         except KeyboardInterrupt:
             (tmp_path / f"{pid}.stopped").touch()
-            return simstudy.ParticipantRun(pid, "aborted", "operator abort (Ctrl-C)", None, 1.0, interrupted=True)
+            return simstudy.ParticipantRun(pid, "aborted", "operator abort (Ctrl-C)", None, 1.0, stop_signal="SIGINT")
         return simstudy.ParticipantRun(pid, "complete", None, None, 30.0)
 
     monkeypatch.setattr(simstudy, "_dry_run", dry_run)
@@ -231,13 +231,13 @@ def test_a_stop_of_the_parent_alone_stops_the_running_sessions_and_starts_no_oth
 
 def _session_like_dry_run(simstudy, tmp_path, stop_self: set[str], wait_s: float = 30.0, after: str | None = None):
     """A ``_dry_run`` that stops as ``start_session`` does: a stop signal aborts the session
-    (reason from ``stop_reason``; ``interrupted`` for Ctrl-C only); ids in ``stop_self`` send
+    (reason from ``stop_reason``; the signal is recorded by ``_participant``); ids in ``stop_self`` send
     SIGTERM to their own process first, once participant ``after`` has started."""
     import os
     import signal
     import time
 
-    from studyrunner.errors import OPERATOR_ABORT, stop_reason
+    from studyrunner.errors import stop_reason
 
     def dry_run(protocol, pid, data_dir):
         (tmp_path / f"{pid}.started").touch()
@@ -250,8 +250,7 @@ def _session_like_dry_run(simstudy, tmp_path, stop_self: set[str], wait_s: float
             time.sleep(wait_s)
         except KeyboardInterrupt as error:
             (tmp_path / f"{pid}.stopped").write_text(stop_reason(error))
-            return simstudy.ParticipantRun(pid, "aborted", stop_reason(error), str(tmp_path / pid), 0.1,
-                                           interrupted=stop_reason(error) == OPERATOR_ABORT)
+            return simstudy.ParticipantRun(pid, "aborted", stop_reason(error), str(tmp_path / pid), 0.1)
         return simstudy.ParticipantRun(pid, "complete", None, str(tmp_path / pid), wait_s)
 
     return dry_run
@@ -326,8 +325,7 @@ def test_a_participant_not_started_is_not_the_stop_the_study_ends_with(tmp_path,
                 time.sleep(0.01)
             simstudy._STOP.set()
             time.sleep(1.0)
-            return simstudy.ParticipantRun(pid, "aborted", "stopped by SIGTERM", None, 1.0, interrupted=True,
-                                           stop_signal="SIGTERM")
+            return simstudy.ParticipantRun(pid, "aborted", "stopped by SIGTERM", None, 1.0, stop_signal="SIGTERM")
         time.sleep(0.2)
         return simstudy.ParticipantRun(pid, "complete", None, None, 0.2)
 
