@@ -131,9 +131,8 @@ def _wilcoxon(d: np.ndarray) -> tuple[float, float, str]:
         note = "exact p"
     else:  # R: the zeros dropped, tie-corrected variance, continuity correction
         result = sps.wilcoxon(d, zero_method="wilcox", method="asymptotic", correction=True)
-        why = ", ".join(w for w, on in (("ties", ties), ("zero differences", n_zero),
-                                         (f"n >= {EXACT_WILCOXON_BELOW_N}", not (ties or n_zero))) if on)
-        note = f"normal approximation with continuity correction ({why})"
+        why = [w for w, on in (("ties", ties), ("zero differences", n_zero)) if on] or [f"n >= {EXACT_WILCOXON_BELOW_N}"]
+        note = f"normal approximation with continuity correction ({', '.join(why)})"
     if n_zero:
         note += f"; {n_zero} zero difference(s) dropped"
     return float(result.statistic), float(result.pvalue), note
