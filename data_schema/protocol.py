@@ -105,8 +105,12 @@ PRESSURE_RANGE_VENT_S = 1.0
 """Allowance for venting one side after its pressure ramp (pressure_range block)."""
 WRIST_RANGE_DEG = 90.0
 """Largest wrist angle a target, amplitude or tolerance may name (the wrist moves about +-80 deg)."""
-SERIAL_BYTES_PER_TICK = 44
-"""POLL (7) and SAMPLE (37) bytes of one serial exchange (hardware/firmware/PROTOCOL.md "Baud rate")."""
+SERIAL_BYTES_PER_TICK = 45
+"""POLL (7, after the host's leading delimiter) and SAMPLE (37) bytes of one serial exchange
+(hardware/firmware/PROTOCOL.md "Framing" and "Baud rate")."""
+FIRMWARE_WATCHDOG_MS = 100
+"""The rig firmware vents when no COMMAND or VENT has arrived for this long (PROTOCOL.md "Safety in the firmware");
+a serial rig's loop must tick at least twice in it."""
 SERIAL_OPTIONS = ("read_timeout_s", "open_timeout_s", "poll_retry_s")
 """``rig.options`` the serial driver takes (``hardware.rigserial.driver.SerialRig``), seconds in (0, 60]."""
 
@@ -244,7 +248,8 @@ class RigSettings(StrictModel):
     (``hardware/firmware/PROTOCOL.md``); the other drivers ignore them. The
     loop runs at 10 Hz to 1 kHz (the serial link carries 1 kHz at 1 Mbaud; the
     default 10 Hz chirp needs 20 Hz); the serial link must move one exchange in
-    at most half a loop period; the display refreshes at 1-240 Hz.
+    at most half a loop period, and with the serial rig the loop runs at 20 Hz or more (two
+    ticks within the firmware's 100 ms watchdog); the display refreshes at 1-240 Hz.
     """
 
     driver: Literal["simulated", "serial"] = "simulated"
@@ -279,6 +284,14 @@ class RigSettings(StrictModel):
             if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value <= 60:
                 raise LocatedValueError(f"must be a number of seconds above 0 and at most 60, got {value!r}",
                                         ("options", key))
+        slowest_hz = 2e3 / FIRMWARE_WATCHDOG_MS
+        if self.loop_rate_hz < slowest_hz:
+            raise LocatedValueError(
+                f"the serial rig's firmware vents when no command arrives for {FIRMWARE_WATCHDOG_MS} ms, and a "
+                f"{self.loop_rate_hz:g} Hz loop sends one every {1e3 / self.loop_rate_hz:.0f} ms: it would vent "
+                f"between ticks; use loop_rate_hz >= {slowest_hz:g}",
+                ("loop_rate_hz",),
+            )
         wire_s = SERIAL_BYTES_PER_TICK * 10 / self.baud_rate  # 8N1: 10 bits a byte
         if wire_s > 0.5 / self.loop_rate_hz:
             raise LocatedValueError(

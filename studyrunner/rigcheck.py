@@ -111,16 +111,17 @@ def _watchdog_check(rig, cfg: CheckSettings) -> CheckResult:
     rig.command(cfg.pulse_kpa)
     limit_s = cfg.watchdog_s + cfg.regulator_lag_s
     t_cmd_zero = t_vented = None
-    while True:
-        sample = rig.read()
-        raw = rig.last_raw
-        if t_cmd_zero is None and raw.cmd_flex_dkpa == raw.cmd_ext_dkpa == 0 and sample.flags & RigFlag.WATCHDOG:
-            t_cmd_zero = sample.t
-        if t_cmd_zero is not None and max(sample.p_flex_kpa, sample.p_ext_kpa) < cfg.rest_max_kpa:
-            t_vented = sample.t
-        if t_vented is not None or sample.t - t_last > 4 * limit_s:
-            break
-        time.sleep(cfg.watchdog_poll_s)
+    with rig.watchdog_expected():  # in a session a watchdog vent while commanding is a rig fault
+        while True:
+            sample = rig.read()
+            raw = rig.last_raw
+            if t_cmd_zero is None and raw.cmd_flex_dkpa == raw.cmd_ext_dkpa == 0 and sample.flags & RigFlag.WATCHDOG:
+                t_cmd_zero = sample.t
+            if t_cmd_zero is not None and max(sample.p_flex_kpa, sample.p_ext_kpa) < cfg.rest_max_kpa:
+                t_vented = sample.t
+            if t_vented is not None or sample.t - t_last > 4 * limit_s:
+                break
+            time.sleep(cfg.watchdog_poll_s)
     rig.vent()
     if t_cmd_zero is None:
         return CheckResult("watchdog vent", False, f"the rig did not vent within {4 * limit_s * 1e3:.0f} ms "

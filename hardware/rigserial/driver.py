@@ -22,6 +22,7 @@ import contextlib
 import math
 import time
 from collections import deque
+from collections.abc import Iterator
 from typing import Any
 
 import serial
@@ -56,6 +57,9 @@ _DECODER_KEYS = {"crc": "crc_errors", "cobs": "cobs_errors", "overlong": "overlo
                  "type": "malformed_frames", "length": "malformed_frames"}
 _U16 = 0xFFFF
 _HELLO_RETRY_S = 0.25
+_FRAME_START = b"\x00"
+"""Sent before every frame (PROTOCOL.md "Framing": an empty run is no error): a frame cut short by a
+write timeout or a Ctrl-C ends at it, one frame error, instead of swallowing the next frame (a VENT)."""
 _FLAG_MAP = (
     (FwFlag.VENTED, RigFlag.VENTED),
     (FwFlag.WATCHDOG, RigFlag.WATCHDOG),
@@ -106,6 +110,7 @@ class SerialRig(Rig):
         self.last_raw: Sample | None = None
         """The last SAMPLE as received (raw counts, device time, applied set points, flags)."""
         self._ser: Any = None
+        self._watchdog_expected = False
         self._reset_link()
 
     def _reset_link(self) -> None:
@@ -113,6 +118,7 @@ class SerialRig(Rig):
         self._inbox: deque[Message] = deque()
         self._seq = 0
         self._last_cmd_seq: int | None = None
+        self._sent_dkpa = (0, 0)
         self._lost_seen: int | None = None
         self._counts = dict.fromkeys(LINK_COUNTERS, 0)
         self._reported = dict.fromkeys(LINK_COUNTERS, 0)
@@ -129,7 +135,7 @@ class SerialRig(Rig):
 
     def _send(self, message: Message) -> None:
         try:
-            self._ser.write(encode_frame(message))
+            self._ser.write(_FRAME_START + encode_frame(message))
         except (serial.SerialException, OSError) as error:
             raise RigLinkError(f"writing to the rig on {self.port_url} failed: {error}") from error
         self._counts["frames_sent"] += 1
@@ -201,6 +207,12 @@ class SerialRig(Rig):
                 f"(hardware/firmware, README) or use a host that speaks version {reply.protocol_version}")
         if not reply.configured:
             raise RigFaultError(f"rig firmware {reply.firmware_version} did not accept the HELLO")
+        period_ms = 1e3 / self.loop_rate_hz
+        if reply.watchdog_ms and period_ms > reply.watchdog_ms / 2:
+            raise RigConfigError(
+                f"rig firmware {reply.firmware_version} vents when no command arrives for {reply.watchdog_ms} ms, "
+                f"and a {self.loop_rate_hz:g} Hz loop sends one every {period_ms:.0f} ms: it would vent between "
+                f"ticks; use a loop rate of at least {2e3 / reply.watchdog_ms:g} Hz (rig.loop_rate_hz)")
         if reply.max_dkpa < limit_dkpa:  # the firmware lowered the limit: clamp on the host alike
             self.hardware_max_pressure_kpa = reply.max_dkpa / 10.0
         return reply
@@ -241,9 +253,11 @@ class SerialRig(Rig):
         seq = self._next_seq()
         self._send(Command(seq, flex, ext))
         self._last_cmd_seq = seq
+        self._sent_dkpa = (flex, ext)
 
     def _vent_internal(self) -> None:
         seq = self._next_seq()
+        self._sent_dkpa = (0, 0)
         self._send(Vent(seq))
         self._last_cmd_seq = seq
 
@@ -252,6 +266,7 @@ class SerialRig(Rig):
         """Raw counts to units (PROTOCOL.md "Unit conversion on the host")."""
         self.last_raw = raw
         self._firmware_counters(raw)
+        self._check_firmware_state(raw)
         flags = flags_from_firmware(raw.flags, raw.encoder_ok)
         if self.last_command_clamped:
             flags |= RigFlag.COMMAND_CLAMPED
@@ -269,6 +284,30 @@ class SerialRig(Rig):
         p_ext = cal.adc_kpa_per_count_ext * (raw.p_ext_adc - cal.adc_offset_counts_ext)
         self._n_samples += 1
         return RigSample(self.device_time_s(raw), self._n_samples, theta, torque, p_flex, p_ext, flags)
+
+    def _check_firmware_state(self, raw: Sample) -> None:
+        """Faults only the flags' history shows (PROTOCOL.md "flags bits"): a firmware that restarted or
+        lost its HELLO (UNCONFIGURED: it has vented and refuses every COMMAND), and a watchdog vent while
+        this host was commanding a pressure (WATCHDOG stays set until the next COMMAND, so a vent
+        between trials, after the host's own VENT or a zero command, is no fault)."""
+        if raw.flags & FwFlag.UNCONFIGURED:
+            cause = " after a watchdog reset" if raw.flags & FwFlag.WDT_RESET else ""
+            raise RigFaultError(f"the rig's firmware restarted{cause} or lost its configuration during the "
+                                "session: it has vented and refuses commands (check its power and cable)")
+        if raw.flags & FwFlag.WATCHDOG and any(self._sent_dkpa) and not self._watchdog_expected:
+            watchdog_ms = self.hello.watchdog_ms if self.hello else 100
+            raise RigFaultError(f"the rig's firmware watchdog vented the actuators: no command reached it for "
+                                f"{watchdog_ms} ms while a pressure was commanded (a stalled host or link)")
+
+    @contextlib.contextmanager
+    def watchdog_expected(self) -> Iterator[None]:
+        """Within it, a watchdog vent while commanding is no fault (``studyrunner rig-check`` provokes
+        one on purpose: it commands a pressure, then only polls)."""
+        self._watchdog_expected = True
+        try:
+            yield
+        finally:
+            self._watchdog_expected = False
 
     def device_time_s(self, raw: Sample) -> float:
         """``raw.device_time_us`` unwrapped (u32 wraps after 71.6 min), seconds since the first sample.

@@ -240,11 +240,33 @@ static int dac_write_one(uint8_t addr, uint16_t counts)
     return rc;
 }
 
+/* The two regulators are never set at once (PROTOCOL.md, mutual exclusion): each side going to
+ * zero is written first, every one of them tried (a vent reaches every DAC that answers), and the
+ * non-zero side only once they were all acknowledged: after a failed zero write the other side
+ * keeps its old value (zero, while the failed side was the one set), and the core retries the
+ * whole write on its next pass (DAC_ERROR). */
 int hal_dac_write(uint16_t flex_counts, uint16_t ext_counts)
 {
-    int a = dac_write_one(DAC_FLEX_ADDR, flex_counts);
-    int b = dac_write_one(DAC_EXT_ADDR, ext_counts);
-    return (a != 0 || b != 0) ? -1 : 0;
+    int failed = 0;
+    if (flex_counts != 0u && ext_counts != 0u) {
+        return -1; /* fw_core vents on BOTH_SIDES before it gets here */
+    }
+    if (flex_counts == 0u) {
+        failed |= dac_write_one(DAC_FLEX_ADDR, 0u) != 0;
+    }
+    if (ext_counts == 0u) {
+        failed |= dac_write_one(DAC_EXT_ADDR, 0u) != 0;
+    }
+    if (failed) {
+        return -1;
+    }
+    if (flex_counts != 0u) {
+        return dac_write_one(DAC_FLEX_ADDR, flex_counts) != 0 ? -1 : 0;
+    }
+    if (ext_counts != 0u) {
+        return dac_write_one(DAC_EXT_ADDR, ext_counts) != 0 ? -1 : 0;
+    }
+    return 0;
 }
 
 /* ---- ADC ---- */

@@ -279,6 +279,21 @@ def test_frame_with_a_bad_crc_is_counted_and_not_acted_on(rig):
     assert len(rig.board.dac_writes()) == writes_before
 
 
+def test_switching_sides_never_sets_both_regulators_at_once(rig):
+    """PROTOCOL.md mutual exclusion on the DACs themselves: the side going to zero is written first
+    (each DAC is its own TWI write, so the order shows in the board's log of every write)."""
+    rig.command_then_poll(0, 0)
+    start = len(rig.board.dac_writes())
+    for flex, ext in ((0, 700), (700, 0), (0, 500), (0, 0), (400, 0), (0, 900)):
+        _, sample = rig.command_then_poll(flex, ext)
+        assert (sample.cmd_flex_dkpa, sample.cmd_ext_dkpa) == (flex, ext)
+    states = [w[1:] for w in rig.board.dac_writes()[start:]]
+    assert (0, expected_dac_counts(900, rig.hello_reply)) == states[-1]
+    assert [s for s in states if s[0] and s[1]] == []
+    # every switch went through (0, 0): the zero side's write, then the other's
+    assert states.count((0, 0)) >= 4
+
+
 def poll_until_watchdog(rig, since_us: int, poll_interval_s: float) -> list[Sample]:
     """POLL until a SAMPLE shows WATCHDOG, at most 300 ms of device time after since_us."""
     samples = []

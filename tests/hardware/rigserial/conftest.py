@@ -6,6 +6,7 @@ import time
 from collections.abc import Iterator
 
 import pytest
+import serial
 from rigserial_support import needs_firmware_build
 
 from hardware.rigserial.driver import SerialRig
@@ -19,6 +20,8 @@ class FlakyLink:
         self.inner = inner
         self.rate = rate
         self.silent = False
+        self.cut_next_write = False
+        """Send only the first half of the next write, then raise pyserial's write timeout."""
         self.flipped = 0
         self._rng = random.Random(seed)
 
@@ -35,6 +38,10 @@ class FlakyLink:
     def write(self, data: bytes) -> int:
         if self.silent:
             return len(data)
+        if self.cut_next_write:
+            self.cut_next_write = False
+            self.inner.write(data[: len(data) // 2])
+            raise serial.SerialTimeoutException("Write timeout")
         return self.inner.write(self._corrupt(data))
 
     def read(self, size: int = 1) -> bytes:

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from data_schema.protocol import RigCalibration
 from data_schema.rig import RigFlag, RigSample
-from hardware.errors import RigFaultError, RigTimeoutError
+from hardware.errors import RigConfigError, RigFaultError, RigTimeoutError
 from hardware.rigserial.codec import StreamDecoder, encode_frame
 from hardware.rigserial.driver import SerialRig, flags_from_firmware
 from hardware.rigserial.errors import ProtocolVersionError, RigLinkError
@@ -308,3 +308,67 @@ def test_a_real_time_loop_gives_the_firmware_and_the_plant_thread_the_priority_b
         assert param.sched_priority == 19, name
     normal = fil_factory()
     assert os.sched_getscheduler(normal.firmware_pid) == os.SCHED_OTHER
+
+
+def test_a_frame_cut_short_does_not_take_the_vent_after_it_down(fil_factory, flaky_links):
+    """A COMMAND whose write times out half way, then the fault path's VENT (PROTOCOL.md "Framing":
+    the host's frames start with a delimiter, so the half frame ends there as one frame error)."""
+    rig = fil_factory()
+    for _ in range(5):
+        rig.read()
+        rig.command(60.0)
+    rig.read()
+    rig.link_stats()
+    flaky_links[-1].cut_next_write = True
+    with pytest.raises(RigLinkError, match="Write timeout"):
+        rig.command(61.0)
+    rig.vent()
+    raw = _poll_raw(rig)  # the firmware acts on frames in order: this SAMPLE comes after the VENT
+    assert raw.last_cmd_seq == rig._last_cmd_seq
+    assert (raw.cmd_flex_dkpa, raw.cmd_ext_dkpa) == (0, 0)
+    assert not raw.flags & FwFlag.WATCHDOG  # vented by the VENT, not 95 ms later by the watchdog
+    rig.read()
+    assert rig.link_stats()["fw_frame_errors"] == 1
+
+
+def test_a_firmware_that_loses_its_configuration_mid_trial_is_a_fault(fil_factory):
+    """What an AVR reset leaves (UNCONFIGURED, every COMMAND refused and the rig vented); a HELLO of
+    another protocol version unconfigures the host build the same way."""
+    rig = fil_factory()
+    for _ in range(3):
+        rig.read()
+        rig.command(50.0)
+    rig._send(Hello(2, 100, 2000, 2000))
+    with pytest.raises(RigFaultError, match="restarted"):
+        for _ in range(3):
+            rig.read()
+            rig.command(50.0)
+
+
+def test_a_watchdog_vent_while_assisting_is_a_fault(fil_factory):
+    rig = fil_factory()
+    for _ in range(3):
+        rig.read()
+        rig.command(30.0)
+    time.sleep(0.2)  # the host stalls past the firmware's watchdog
+    with pytest.raises(RigFaultError, match="watchdog vented"):
+        rig.read()
+
+
+@pytest.mark.parametrize("last", ["vent", "zero command"])
+def test_a_watchdog_vent_after_the_host_stopped_asking_for_pressure_is_no_fault(fil_factory, last):
+    """Between trials and at prompts the host is silent after venting: the watchdog fires, harmlessly."""
+    rig = fil_factory()
+    rig.read()
+    rig.command(30.0)
+    rig.read()
+    rig.vent() if last == "vent" else rig.command(0.0)
+    time.sleep(0.2)
+    assert rig.read().flags & RigFlag.WATCHDOG
+    rig.command(20.0)  # clears WATCHDOG in the firmware
+    assert not rig.read().flags & RigFlag.WATCHDOG
+
+
+def test_a_loop_slower_than_twice_the_watchdog_is_refused_at_the_handshake(fil_factory):
+    with pytest.raises(RigConfigError, match=r"vents when no command arrives for 100 ms.*at least 20 Hz"):
+        fil_factory(loop_rate_hz=10.0)
