@@ -185,20 +185,31 @@ def _files_to_rerun(store: SessionStore, observer: RunObserver) -> tuple[dict[in
 
 
 def _rerun_rule(trials: list[TrialRecord], damage: list[Damage]) -> dict[int, str]:
+    """Damaged trials, and when the models change (a damaged models file, or a calibration that
+    runs again and identifies new ones) every complete calibration and assisted trial after the
+    first calibration to run again, so that they run on the models the session ends with."""
     rerun: dict[int, str] = {}
     for item in damage:
         if item.trial_index is not None:
             rerun.setdefault(item.trial_index, f"{item.file or 'its folder'} {item.problem}")
-    if all(item.trial_index is not None for item in damage):
-        return rerun
     complete = [r for r in trials if r.status == "complete"]
     calibrations = [r for r in complete if r.kind == "calibration"]
-    first = calibrations[-1].index if calibrations else -1
-    if calibrations:
-        rerun.setdefault(first, "the models file it identified is damaged")
+    models_damaged = any(item.trial_index is None for item in damage)
+    if models_damaged and calibrations:
+        rerun.setdefault(calibrations[-1].index, "the models file it identified is damaged")
+    again = [r.index for r in calibrations if r.index in rerun]
+    if not again and not models_damaged:
+        return rerun
+    first = min(again, default=-1)
+    why = ("it ran on the damaged models, which are identified again" if models_damaged
+           else f"it ran on the models of calibration {first}, which runs again")
     for rec in complete:
-        if rec.index > first and rec.kind in MODEL_KINDS and rec.condition not in (None, "none"):
-            rerun.setdefault(rec.index, "it ran on the damaged models, which are identified again")
+        if rec.index <= first:
+            continue
+        if rec.kind == "calibration":
+            rerun.setdefault(rec.index, f"calibration {first} runs again before it")
+        elif rec.kind in MODEL_KINDS and rec.condition not in (None, "none"):
+            rerun.setdefault(rec.index, why)
     return rerun
 
 

@@ -162,6 +162,7 @@ class SessionStore:
         self._active: TrialWriter | None = None
         self._session_lock: SessionLock | None = None
         self._before_resume: SessionManifest | None = None
+        self._changed_on_disk = False
         self.trials_begun = 0
         """Trials begun through this store (a resume that begins none has not happened)."""
 
@@ -383,10 +384,7 @@ class SessionStore:
             }
             line = "\t".join(values.get(c, "n/a") for c in self._event_columns) + "\n"
             try:
-                with open(self.path / EVENTS_FILE, "a", encoding="utf-8", newline="\n") as fh:
-                    fh.write(line)
-                    fh.flush()
-                    os.fsync(fh.fileno())
+                _append_whole_line(self.path / EVENTS_FILE, line.encode("utf-8", "backslashreplace"))
             except OSError as error:
                 raise SessionStoreError(f"cannot append to {self.path / EVENTS_FILE}: {error}") from error
         self._push_marker(event, message, trial_index, onset, fields)
@@ -435,15 +433,24 @@ class SessionStore:
             kept = attempt_folder_name(stem, max(numbers, default=0) + 1)
             earlier = {"attempt": trial_folder(kept), "status": rec.status, "end_reason": rec.end_reason,
                        "files": dict(rec.files)}
+            # the manifest first: killed before the rename, the trial is to run and begin_trial keeps
+            # the complete folder as this attempt; the other way round a complete trial's folder
+            # would be missing from where the manifest says it is
+            kept_before = rec.model_copy(deep=True)
+            rec.attempts = [*(trial_folder(name) for _, name in self._attempt_folders(stem)), trial_folder(kept)]
+            rec.status, rec.folder, rec.files = "planned", None, {}
+            rec.end_reason = f"run again: {reason}"
+            self.save_manifest()
+            self._changed_on_disk = True  # undo_resume must not put the trial back as complete
             try:
                 os.rename(self.trials_dir / stem, self.trials_dir / kept)
                 fsync_dir(self.trials_dir)
             except OSError as error:
+                for name in TrialRecord.model_fields:
+                    setattr(rec, name, getattr(kept_before, name))
+                with contextlib.suppress(SessionStoreError):
+                    self.save_manifest()
                 raise SessionStoreError(f"cannot keep trial {rec.index}'s folder as an attempt: {error}") from error
-            rec.attempts = [trial_folder(name) for _, name in self._attempt_folders(stem)]
-            rec.status, rec.folder, rec.files = "planned", None, {}
-            rec.end_reason = f"run again: {reason}"
-            self.save_manifest()
             return earlier
 
     def begin_trial(self, record: TrialRecord | PlannedTrial, *, emg_channels: list[str] | None) -> TrialWriter:
@@ -471,7 +478,7 @@ class SessionStore:
                     numbers = [k for k, _ in self._attempt_folders(stem)]
                     kept = self.trials_dir / attempt_folder_name(stem, max(numbers, default=0) + 1)
                     os.rename(folder, kept)
-                    _mark_sidecar_aborted(kept / SIDECAR_FILE)
+                    _mark_sidecar_aborted(kept / SIDECAR_FILE)  # a complete one (a repeat) stays complete
                 folder.mkdir()
                 fsync_dir(self.trials_dir)
             except OSError as error:
@@ -524,6 +531,7 @@ class SessionStore:
             if self.manifest.status == "running":  # left by a crash: this process holds the lock
                 self.manifest.status = "aborted"
             self._before_resume = self.manifest.model_copy(deep=True)
+            self._changed_on_disk = False
             self.trials_begun = 0
             for rec in self.manifest.trials:
                 if rec.index in rerun:
@@ -552,7 +560,7 @@ class SessionStore:
         :meth:`prepare_resume` found it, log ``resume_failed``. Returns whether it did."""
         with self._lock:
             before = self._before_resume
-            if before is None or self.trials_begun or self._active is not None:
+            if before is None or self.trials_begun or self._changed_on_disk or self._active is not None:
                 return False
             for name in SessionManifest.model_fields:
                 setattr(self.manifest, name, getattr(before, name))
@@ -698,6 +706,7 @@ class SessionStore:
         """
         path = self.path / MODELS_FILE
         try:
+            _keep_replaced_models(path)
             plots = write_figures(figures or {}, self.models_dir)  # checks every name before it writes
             write_model_file(model_file, path)
             digest = sha256_file(path)
@@ -723,14 +732,51 @@ class SessionStore:
 def _make_session_dir(subject_dir: Path, session_id: str) -> Path:
     """Create ``subject_dir/session_id``; never reuse a folder that exists."""
     path = subject_dir / session_id
+    existing = next(p for p in (subject_dir, *subject_dir.parents) if p.is_dir())
     try:
         subject_dir.mkdir(parents=True, exist_ok=True)
         path.mkdir()
+        # every folder that gained an entry, so that a power cut cannot lose the session's
+        for folder in (subject_dir, *subject_dir.parents):
+            fsync_dir(folder)
+            if folder == existing:
+                break
     except FileExistsError as error:
         raise SessionExistsError(f"session folder {path} already exists; refusing to overwrite it") from error
     except OSError as error:
         raise SessionStoreError(f"cannot create session folder {path}: {error}") from error
     return path
+
+
+def _append_whole_line(path: Path, data: bytes) -> None:
+    """Append ``data`` (one line) and fsync; a write that fails (a full disk) is cut off again, so
+    that the next line does not start in the middle of this one."""
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        start = os.fstat(fd).st_size
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
+        except OSError:
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, start)
+            raise
+    finally:
+        os.close(fd)
+
+
+def _keep_replaced_models(path: Path) -> None:
+    """A calibration run again replaces ``models/models.json``: the file it replaces is kept as
+    ``models/replaced/<sha256>.json`` (trials that ran on it name that sha256 in their trial.json)."""
+    if not path.is_file():
+        return
+    replaced = path.parent / "replaced"
+    replaced.mkdir(exist_ok=True)
+    os.replace(path, replaced / f"{sha256_file(path)}.json")
+    fsync_dir(replaced)
+    fsync_dir(path.parent)
 
 
 def _check_plan(plan: list[PlannedTrial]) -> None:
@@ -805,7 +851,7 @@ def _mark_sidecar_aborted(path: Path) -> None:
         sidecar = TrialSidecar.model_validate_json(path.read_bytes())
     except (OSError, ValidationError):
         return
-    if sidecar.status == "aborted":
+    if sidecar.status in ("aborted", "complete"):
         return
     data = sidecar.model_dump()
     data.update(status="aborted", end_reason=sidecar.end_reason or "interrupted")

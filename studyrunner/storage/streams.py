@@ -44,7 +44,8 @@ class StreamWriter(BackgroundHandoff):
     (full disk, a value that cannot be formatted) is raised as
     ``SessionStoreError`` by the next ``append``/``append_block``/``close``,
     so data is never lost silently. ``rows_written`` counts the rows handed
-    to the file so far; once ``close()`` has returned it is the file's row count.
+    to the file so far; once ``close()`` has returned it is the file's row count (after a failure, the
+    whole rows that reached the file, so a full disk is not counted as data).
 
     The file must not exist yet (a stream never overwrites data). The thread
     is a daemon: a process that exits without ``close()`` loses what was not
@@ -180,3 +181,15 @@ class StreamWriter(BackgroundHandoff):
             except OSError as error:
                 if self._error is None:
                     self._error = error
+            if self._error is not None:  # what reached the file, not what was handed to it (a full disk)
+                self.rows_written = _complete_rows(self.path)
+
+
+def _complete_rows(path: Path) -> int:
+    """Whole rows in a stream file after its header (a torn last row is not one); 0 when unreadable."""
+    try:
+        with open(path, "rb") as fh:
+            lines = sum(chunk.count(b"\n") for chunk in iter(lambda: fh.read(1 << 20), b""))
+    except OSError:
+        return 0
+    return max(0, lines - 1)

@@ -113,6 +113,7 @@ def test_damaged_models_rerun_calibration_and_the_trials_that_used_them(tmp_path
     session = _complete_session(tmp_path, [PRESSURE, CALIBRATION, TRACKING])
     models = session / "models" / "models.json"
     models.write_bytes(models.read_bytes() + b" ")
+    damaged = _sha(models)
     before = (session / "session.json").read_bytes()
     assert main(["resume", str(session), "--no-display"]) == 2
     assert "models/models.json: was changed or truncated" in capsys.readouterr().err
@@ -129,6 +130,29 @@ def test_damaged_models_rerun_calibration_and_the_trials_that_used_them(tmp_path
     dynamic = TrialSidecar.model_validate_json((session / by_block[("track", "dynamic")].folder / "trial.json")
                                                .read_text())
     assert dynamic.controller["model_file_sha256"] == after.models_sha256
+    assert (session / "models" / "replaced" / f"{damaged}.json").is_file()  # the damaged file, kept
+
+
+@pytest.mark.slow  # several seconds of wall-clock time: CI runs it (-m slow)
+def test_a_damaged_calibration_trial_runs_again_with_the_trials_that_used_its_models(tmp_path):
+    session = _complete_session(tmp_path, [PRESSURE, CALIBRATION, TRACKING])
+    before = _manifest(session)
+    calibration = next(t for t in before.trials if t.kind == "calibration")
+    kin = session / calibration.folder / "kin.tsv"
+    kin.write_bytes(kin.read_bytes()[:-100])  # the calibration's recording, not the models file
+    assert main(["resume", str(session), "--yes", "--no-display"]) == 0
+    after = _manifest(session)
+    by_block = {(t.block_id, t.condition): t for t in after.trials}
+    assert by_block[("cal", None)].attempts
+    assert by_block[("track", "dynamic")].attempts                # its models are replaced: again
+    assert by_block[("track", "none")].attempts == []
+    dynamic = TrialSidecar.model_validate_json((session / by_block[("track", "dynamic")].folder / "trial.json")
+                                               .read_text())
+    assert dynamic.controller["model_file_sha256"] == after.models_sha256
+    earlier = TrialSidecar.model_validate_json((session / by_block[("track", "dynamic")].attempts[0] / "trial.json")
+                                               .read_text())
+    kept = session / "models" / "replaced" / f"{earlier.controller['model_file_sha256']}.json"
+    assert _sha(kept) == before.models_sha256                      # the models the first attempt ran on
 
 
 # ------------------------------------------------------------------ issue 11 item 11

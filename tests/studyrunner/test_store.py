@@ -584,3 +584,85 @@ def test_close_down_aborts_an_open_trial_whose_sidecar_cannot_be_written(tmp_pat
     assert on_disk.trials[0].end_reason.startswith("disk full; cannot finish trial folder")
     monkeypatch.undo()
     store.begin_trial(store.manifest.trials[1], emg_channels=None).abort("over")   # no trial left open
+
+
+def test_a_repeat_on_a_resume_that_stops_before_it_begins_is_not_undone(tmp_path):
+    """Review: undo_resume put the trial back as complete in a folder the repeat had renamed."""
+    store = _create(tmp_path)
+    _run_trial(store, store.manifest.trials[0])
+    store.finish_session("aborted")
+    reopened = SessionStore.open(store.path)
+    reopened.prepare_resume()
+    reopened.repeat_trial(reopened.manifest.trials[0], "slipped")
+    assert not reopened.undo_resume("operator aborted")
+    again = SessionStore.open(store.path)
+    assert again.verify_completed() == []
+    first = again.manifest.trials[0]
+    assert first.status == "planned"
+    assert [(store.path / a).is_dir() for a in first.attempts] == [True]
+
+
+def test_a_repeat_killed_before_its_rename_leaves_a_trial_to_run_and_its_data_complete(tmp_path, monkeypatch):
+    """The manifest is saved before the folder is renamed: stopped in between (here the rename
+    fails as a SIGKILL would leave it), the next begin_trial keeps the folder as the attempt."""
+    store = _create(tmp_path)
+    record = _run_trial(store, store.manifest.trials[0])
+    saved = []
+    real_rename = os.rename
+
+    def killed(src, dst):
+        saved.append(SessionStore.open(store.path).manifest.trials[0].model_copy())
+        raise OSError("killed")
+
+    monkeypatch.setattr(os, "rename", killed)
+    with pytest.raises(SessionStoreError, match="killed"):
+        store.repeat_trial(record, "slipped")
+    monkeypatch.setattr(os, "rename", real_rename)
+    assert saved[0].status == "planned"                          # what a SIGKILL at the rename leaves
+    assert store.manifest.trials[0].status == "complete"         # a failed rename is put back
+    assert SessionStore.open(store.path).manifest.trials[0].status == "complete"
+    reopened = SessionStore.open(store.path)
+    reopened.manifest.trials[0] = saved[0]                       # as the SIGKILL left the manifest
+    reopened.save_manifest()
+    _run_trial(reopened, reopened.manifest.trials[0])
+    rerun = reopened.manifest.trials[0]
+    assert rerun.attempts == [rerun.folder + ".attempt1"]
+    kept = TrialSidecar.model_validate_json((store.path / rerun.attempts[0] / "trial.json").read_text())
+    assert kept.status == "complete"                              # the earlier attempt stays as it was
+    assert reopened.verify_completed() == []
+
+
+def test_a_full_disk_in_an_event_append_leaves_no_torn_line(tmp_path, monkeypatch):
+    """Review: ENOSPC half way through a line left it torn, and the next event was glued onto it."""
+    import errno
+
+    store = _create(tmp_path)
+    events = store.path / "events.tsv"
+    before = events.read_bytes()
+    real_write = os.write
+
+    def half_then_full(fd, data):
+        real_write(fd, bytes(data[: len(data) // 2]))
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "write", half_then_full)
+    with pytest.raises(SessionStoreError, match="No space left"):
+        store.log_event("session_stopped", "disk full", traceback=["x" * 200] * 10)
+    monkeypatch.setattr(os, "write", real_write)
+    assert events.read_bytes() == before
+    store.log_event("session_finished", "aborted")
+    frame = _events(store.path)
+    assert list(frame.columns) == list(EVENT_COLUMNS)
+    assert frame["event"].iloc[-1] == "session_finished"
+
+
+def test_a_new_session_folder_is_fsynced_in_every_folder_it_was_added_to(tmp_path, monkeypatch):
+    from studyrunner.storage import store as store_module
+
+    synced = []
+    real = store_module.fsync_dir
+    monkeypatch.setattr(store_module, "fsync_dir", lambda folder: (synced.append(Path(folder)), real(folder)))
+    data = tmp_path / "data"
+    made = _create(data)
+    for folder in (made.path.parent, made.path.parent.parent, data, tmp_path):
+        assert folder in synced, folder

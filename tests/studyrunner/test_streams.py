@@ -194,3 +194,43 @@ def test_writer_thread_failure_surfaces_on_next_append_and_on_close(tmp_path):
     with pytest.raises(SessionStoreError):  # still reported, never swallowed
         writer.close()
     assert pd.read_csv(tmp_path / "s.tsv", sep="\t")["x"].tolist() == [1.0]  # the good row is kept
+
+
+class _DiskFillsAfter:
+    """The stream's file, taking ``room`` more bytes (a partial write of the rest), then ENOSPC."""
+
+    def __init__(self, inner, room: int):
+        self.inner, self.room = inner, room
+
+    def write(self, text: str) -> int:
+        import errno
+
+        if len(text) > self.room:
+            self.inner.write(text[: self.room])
+            self.inner.flush()
+            self.room = 0
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.room -= len(text)
+        return self.inner.write(text)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def test_after_a_full_disk_rows_written_counts_the_whole_rows_on_disk(tmp_path, monkeypatch):
+    """Review: the count was of rows handed to Python's buffer, so trial.json claimed rows the disk
+    never took (samples_kin 20975 against 20854 complete rows)."""
+    from studyrunner.storage import streams
+
+    def stream_file(path, mode="r", **kwargs):
+        return _DiskFillsAfter(open(path, mode, **kwargs), room=10_000) if mode == "x" else open(path, mode, **kwargs)
+
+    monkeypatch.setattr(streams, "open", stream_file, raising=False)
+    path = tmp_path / "s.tsv"
+    writer = StreamWriter(path, ["t", "x"], flush_interval_s=60.0)
+    writer.append_block(np.column_stack([np.arange(2000) / 100.0, np.ones(2000)]))
+    with pytest.raises(SessionStoreError, match="No space left"):
+        writer.close()
+    whole = path.read_bytes().count(b"\n") - 1
+    assert 0 < whole < 2000
+    assert writer.rows_written == whole
