@@ -11,6 +11,7 @@ import contextlib
 import hashlib
 import io
 import os
+import re
 import secrets
 from collections.abc import Mapping
 from pathlib import Path
@@ -42,18 +43,23 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     fsync_dir(path.parent)
 
 
-def remove_stale_temps(folder: Path, name: str) -> list[Path]:
-    """Remove the temp files that killed :func:`atomic_write_bytes` calls for ``folder/name`` left
-    (``.<name>.<pid>.<hex>.tmp``); call it only while no other process writes there (the
-    session's lock held). Returns what was removed. Raises OSError."""
+def remove_stale_temps(folder: Path, name: str | None = None) -> list[Path]:
+    """Remove the temp files that killed :func:`atomic_write_bytes` calls for ``folder/name`` (any
+    file of ``folder`` when ``name`` is None) left (``.<name>.<pid>.<hex>.tmp``); call it only
+    while no other process writes there (the session's lock held). Returns what was removed.
+    Raises OSError."""
     removed = []
-    for tmp in Path(folder).glob(f"{_temp_prefix(name)}*{_TEMP_SUFFIX}"):
-        tmp.unlink(missing_ok=True)
-        removed.append(tmp)
+    pattern = f"{_temp_prefix(name)}*{_TEMP_SUFFIX}" if name is not None else f".*{_TEMP_SUFFIX}"
+    for tmp in Path(folder).glob(pattern):
+        if _TEMP_NAME.fullmatch(tmp.name):
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
     return removed
 
 
 _TEMP_SUFFIX = ".tmp"
+_TEMP_NAME = re.compile(r"\..+\.\d+\.[0-9a-f]{8}\.tmp")
+"""What :func:`atomic_write_bytes` names its temp files, and nothing else."""
 
 
 def _temp_prefix(name: str) -> str:

@@ -260,7 +260,8 @@ class SessionStore:
         try:
             store = cls._open_folder(path)
             if session_lock is not None:  # no other process writes here: temps of killed writes are stale
-                remove_stale_temps(path, MANIFEST_FILE)
+                for folder in (path, store.models_dir, *sorted(p for p in store.trials_dir.glob("*") if p.is_dir())):
+                    remove_stale_temps(folder)
         except BaseException as error:
             if session_lock is not None:
                 session_lock.release()

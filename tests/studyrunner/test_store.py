@@ -507,17 +507,24 @@ def test_open_resolves_a_relative_session_folder(tmp_path, monkeypatch):
     assert reopened.manifest.session_id == store.path.name
 
 
-def test_locked_open_removes_stale_manifest_temps(tmp_path):
+def test_locked_open_removes_the_temps_of_killed_atomic_writes(tmp_path):
+    """session.json, and (review) trial.json in trial and attempt folders, models.json and plots."""
     store = _create(tmp_path)
-    stale = store.path / ".session.json.4242.deadbeef.tmp"
-    stale.write_bytes(b'{"half": ')
-    other = store.path / ".events.tsv.4242.deadbeef.tmp"      # not a manifest temp: left alone
-    other.write_bytes(b"")
+    record = _run_trial(store, store.manifest.trials[0])
+    store.repeat_trial(record, "again")
+    attempt = store.path / store.manifest.trials[0].attempts[0]
+    stale = [store.path / ".session.json.4242.deadbeef.tmp", attempt / ".trial.json.4242.0badcafe.tmp",
+             store.path / "models" / ".models.json.17.00c0ffee.tmp", store.path / ".protocol.yaml.9.12345678.tmp"]
+    for path in stale:
+        path.write_bytes(b'{"half": ')
+    kept = [store.path / "notes.tmp", store.path / ".keep.tmp", attempt / ".trial.json.tmp"]  # not ours
+    for path in kept:
+        path.write_bytes(b"")
     SessionStore.open(store.path).close()
-    assert stale.exists()                                    # unlocked: another process may be writing
+    assert all(p.exists() for p in stale)                   # unlocked: another process may be writing
     with SessionStore.open(store.path, lock=True):
-        assert not stale.exists()
-        assert other.exists()
+        assert [p for p in stale if p.exists()] == []
+        assert all(p.exists() for p in kept)
 
 
 def test_locked_open_refuses_a_folder_that_is_not_a_session(tmp_path):
