@@ -332,7 +332,7 @@ class _SessionExecution:
             details = {"traceback": traceback.format_exception(error)} if isinstance(error, Exception) else {}
             try:
                 self.store.log_event("session_stopped", reason, **details)
-            except SessionStoreError:  # a full disk: the manifest below matters more
+            except Exception:  # a full disk, a traceback the file cannot take: the manifest below matters more
                 pass
         self.store.close_down(reason)
         if not isinstance(error, Exception | KeyboardInterrupt):

@@ -76,7 +76,8 @@ def abort_reason(error: BaseException | None) -> str:
     code = _os_errno(error)
     if code is not None and errno.errorcode.get(code, "") not in text:
         text += f" ({errno.errorcode.get(code, f'errno {code}')})"
-    return text
+    # a path that is not UTF-8 (its bytes as surrogates) must not keep the reason out of the JSON files
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 def _os_errno(error: BaseException) -> int | None:
