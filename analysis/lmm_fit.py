@@ -98,6 +98,8 @@ MODEL_TERMS: dict[str, str] = {
 """Fixed-effect terms of each model kind, in lme4 notation."""
 
 _THETA_FLOOR = 1e-5
+_THETA_MAX = 1e8
+"""Largest random-intercept SD over residual SD searched (beyond it the residual is numerically 0)."""
 """Smallest theta handed to statsmodels, which inverts the random-effect covariance."""
 
 _LLF_TOLERANCE = 1e-6
@@ -245,7 +247,9 @@ class _Profile:
         return float(llf)
 
     def maximise(self) -> tuple[float, float]:
-        """``(theta, llf)`` at the maximum over [0, 1000]: a grid, then bounded Brent."""
+        """``(theta, llf)`` at the maximum over [0, inf): a grid from 1e-3 to 1e3, extended a decade at a
+        time while its best point is the last one (a participant SD thousands of residual SDs, up to
+        :data:`_THETA_MAX`), then bounded Brent around the best point."""
 
         def nll(theta: float) -> float:
             return -self.loglike(theta)
@@ -253,6 +257,11 @@ class _Profile:
         grid = np.concatenate([[0.0], np.geomspace(1e-3, 1e3, 61)])
         values = np.array([nll(t) for t in grid])
         k = int(np.argmin(values))
+        while k == grid.size - 1 and grid[-1] < _THETA_MAX:
+            more = grid[-1] * np.geomspace(10 ** 0.1, 10.0, 10)
+            grid = np.concatenate([grid, more])
+            values = np.concatenate([values, [nll(t) for t in more]])
+            k = int(np.argmin(values))
         lower, upper = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
         best_theta, best_nll = float(grid[k]), float(values[k])
         refined = optimize.minimize_scalar(
@@ -413,9 +422,11 @@ def fit_prepared(frame: pd.DataFrame, metric: str, kind: str, reml: bool, refere
             f"(< {SINGULAR_THETA:g}, boundary)"
         )
     if abs(fit.llf - profile_llf) > _LLF_TOLERANCE * max(1.0, abs(profile_llf)):
-        messages.append(
-            f"statsmodels log-likelihood {fit.llf:.8g} differs from the profile optimum {profile_llf:.8g}"
-        )
+        # statsmodels stopped short of the optimum: its standard errors and df would be reported as if
+        # it had not (review: intercept df 2e16 and p 1e-323 where lmerTest has 7.1 and 4e-9)
+        fit.result = None
+        fit.error = (f"{fit.label} fit did not reach the likelihood's maximum (statsmodels {fit.llf:.8g}, "
+                     f"profile {profile_llf:.8g})")
     fit.warnings = [f"{fit.label}: {m}" for m in messages]
     return fit
 

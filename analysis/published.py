@@ -42,7 +42,7 @@ REPLICATION_COLUMNS: tuple[str, ...] = (
     "published", "published_p", "this_study", "this_p", "n_participants", "agrees", "reproduced", "source",
 )
 """``published``: the paper's value with its relation (``-64``, ``<0.07``, ``~-70``, ``n.s.``);
-``this_study``/``this_p``: our estimate and its p (p_bh for contrasts, Wald p for slopes; when
+``this_study``/``this_p``: our estimate and its p (p_bh for contrasts, the slope's own p for slopes, Satterthwaite t unless --inference wald; when
 the trial term was dropped the slope is empty and ``this_p`` is the likelihood-ratio p that dropped it);
 ``agrees``: for changes, slopes and differences, ``yes`` when direction and
 significance (p < 0.05) match the paper, ``no`` otherwise, empty when either

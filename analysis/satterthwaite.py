@@ -149,8 +149,19 @@ class Satterthwaite:
 
     @staticmethod
     def _pseudo_inverse(info: np.ndarray) -> np.ndarray:
+        """``A``: the inverse on the positive eigenvalues. An eigenvalue is small against the largest
+        also when the two variances differ by orders of magnitude (a residual SD thousands of times
+        below the participants': information 1e16 against 10), so before dropping one the matrix is
+        scaled to a unit diagonal; when that is positive definite its exact inverse is used (a scaling
+        is a reparametrisation, which leaves ``nu`` unchanged, see the module docstring)."""
         values, vectors = np.linalg.eigh(info)
         keep = values > _EIGEN_RTOL * max(float(np.max(np.abs(values))), np.finfo(float).tiny)
+        if not keep.all() and np.all(np.diag(info) > 0.0):
+            d = 1.0 / np.sqrt(np.diag(info))
+            scaled = info * d[:, None] * d[None, :]
+            scaled_values, scaled_vectors = np.linalg.eigh(scaled)
+            if np.all(scaled_values > _EIGEN_RTOL * float(np.max(np.abs(scaled_values)))):
+                return d[:, None] * ((scaled_vectors / scaled_values) @ scaled_vectors.T) * d[None, :]
         return (vectors[:, keep] / values[keep]) @ vectors[:, keep].T
 
     def variance(self, contrast: np.ndarray | list[float]) -> float:

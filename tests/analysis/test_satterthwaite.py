@@ -259,3 +259,26 @@ def test_ml_fit_allows_wald_only():
         fit.fixed_effects()
     wald = fit.fixed_effects("wald")
     assert np.isinf(wald["df"]).all() and wald["se"].gt(0).all()
+
+
+def test_a_participant_sd_thousands_of_residual_sds_matches_lmertest():
+    """Review: the variance-ratio search stopped at theta = 1000 (R: 5120) and the information of
+    the two variances (1e16 against 10) lost the participants' one as "zero": intercept df 2e16 and
+    p 1e-323 against lmerTest's 7.08 and 4e-9. The likelihood is flat to 1e-12 near the optimum, so
+    both optimisers stop within about 1e-4 of each other in theta: tolerances to match.
+    R: tests/analysis/r/lmm_huge_theta_reference.R, lmer(y ~ condition + trial + (1 | participant))."""
+    fit = fit_lmm(_load("lmm_huge_theta.csv"), "y", trial=True)
+    assert fit.error is None
+    assert fit.theta == pytest.approx(5120.11281984, rel=2e-4)
+    table = fit.fixed_effects().set_index("term")
+    r_values = {  # estimate, SE, Satterthwaite df, p
+        "(Intercept)": (10.426777845192, 3.05318821956e-01, 7.0788425860, 4.04664371090e-09),
+        "conditionstatic": (-1.500114333333, 4.86887224391e-05, 61.0006929003, 4.43870115109e-221),
+        "trial": (-0.200057270833, 2.43443612196e-05, 61.0006929034, 4.54971482047e-186),
+    }
+    for term, (estimate, se, df, p) in r_values.items():
+        row = table.loc[term]
+        assert row["estimate"] == pytest.approx(estimate, rel=1e-6), term
+        assert row["se"] == pytest.approx(se, rel=2e-4), term
+        assert row["df"] == pytest.approx(df, rel=2e-2), term
+        assert np.log10(row["p_unc"]) == pytest.approx(np.log10(p), rel=2e-2), term
