@@ -57,6 +57,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import statsmodels.api as sm
 import statsmodels.formula.api as smf
 from scipy import optimize
 from scipy import stats as sps
@@ -190,6 +191,24 @@ def design_row(names: Sequence[str], level: str, trial: float) -> np.ndarray:
     return row
 
 
+def estimable_columns(x: np.ndarray, tol: float = 1e-7) -> list[int]:
+    """Indices of the columns of ``x`` that lme4 keeps (``lme4:::chkRank.drop.cols``: ``qr(X, tol =
+    1e-7)``, whose limited pivoting moves a column to the end when what is left of it after the
+    columns before it is below ``tol`` times its norm; those columns are dropped, the others kept in
+    order)."""
+    kept: list[int] = []
+    basis = np.zeros((x.shape[0], 0))
+    for j in range(x.shape[1]):
+        column = x[:, j]
+        norm = float(np.linalg.norm(column))
+        rest = column - basis @ (basis.T @ column)
+        rest = rest - basis @ (basis.T @ rest)  # twice is enough (Gram-Schmidt re-orthogonalised)
+        if norm > 0.0 and float(np.linalg.norm(rest)) > tol * norm:
+            kept.append(j)
+            basis = np.column_stack([basis, rest / np.linalg.norm(rest)])
+    return kept
+
+
 def _r_formula(metric: str, kind: str) -> str:
     return f"{metric} ~ {MODEL_TERMS[kind]} + (1 | participant)"
 
@@ -289,6 +308,8 @@ class LMMFit:
     result: Any = None
     llf: float = np.nan
     k_fe: int = 0
+    dropped: list[str] = field(default_factory=list)
+    """lme4 names of the design's columns left out as aliased with earlier ones (:func:`estimable_columns`)."""
     converged: bool = False
     singular: bool = False
     theta: float = np.nan
@@ -375,21 +396,23 @@ class LMMFit:
 def fit_prepared(frame: pd.DataFrame, metric: str, kind: str, reml: bool, reference: str) -> LMMFit:
     """Fit model ``kind`` (a key of :data:`MODEL_TERMS`) to a :class:`PreparedData` frame.
 
-    Not estimable (rank-deficient design, too few rows, an exact fit) or a
-    failed fit gives an :class:`LMMFit` with ``error`` set; never raises for
-    data reasons.
+    Columns of the design aliased with earlier ones (a condition with one trial number: its
+    interaction column) are left out as lme4 does (:func:`estimable_columns`, listed in
+    ``dropped`` and the warnings). Not estimable (too few rows, an exact fit) or a failed fit gives
+    an :class:`LMMFit` with ``error`` set; never raises for data reasons.
     """
     fit = LMMFit(kind=kind, formula=_r_formula(metric, kind), reml=reml)
     model = smf.mixedlm(_patsy_formula(kind, reference), frame, groups=frame["participant"])
     x = np.asarray(model.exog, dtype=float)
     y = np.asarray(model.endog, dtype=float)
+    keep = estimable_columns(x)
+    if len(keep) < x.shape[1]:  # as lme4: the aliased columns are left out, the rest is fitted
+        names = list(model.exog_names)
+        fit.dropped = [_term_name(n) for j, n in enumerate(names) if j not in keep]
+        x = x[:, keep]
+        model = sm.MixedLM(pd.Series(y), pd.DataFrame(x, columns=[names[j] for j in keep]),
+                           groups=frame["participant"].to_numpy())
     fit.k_fe = x.shape[1]
-    rank = int(np.linalg.matrix_rank(x))
-    if rank < x.shape[1]:
-        fit.error = (
-            f"design of {MODEL_TERMS[kind]} is rank-deficient ({rank} < {x.shape[1]} columns)"
-        )
-        return fit
     if y.size <= x.shape[1] + 1:
         fit.error = f"{y.size} observations are too few for {x.shape[1]} fixed effects"
         return fit
@@ -406,6 +429,9 @@ def fit_prepared(frame: pd.DataFrame, metric: str, kind: str, reml: bool, refere
             fit.error = f"{fit.label} fit failed: {error}"
             return fit
     messages = []
+    if fit.dropped:
+        messages.append(f"fixed-effect model matrix is rank deficient so dropping {len(fit.dropped)} "
+                        f"column(s): {', '.join(fit.dropped)}")
     for item in caught:
         text = str(item.message)
         if text != _BOUNDARY_MESSAGE and text not in messages:

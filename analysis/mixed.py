@@ -220,6 +220,11 @@ def _lrt_step(step: str, full: LMMFit, reduced: LMMFit, alpha: float, what: str)
     if failed:
         record.update(decision="not tested", reason=f"{what} not tested: {failed}; dropped")
         return record
+    if record["df"] <= 0:  # every column of the term is aliased with others (one trial number)
+        record.update(decision="not tested",
+                      reason=f"{what} not tested: the design is rank-deficient and none of its columns is "
+                             f"estimable ({', '.join(full.dropped)} aliased); dropped")
+        return record
     raw = 2.0 * (full.llf - reduced.llf)
     statistic = max(raw, 0.0)
     p = float(sps.chi2.sf(statistic, record["df"]))
@@ -263,7 +268,8 @@ def fit_selected_lmm(
     reported in ``reasons``/``warnings`` and never raises: fewer than 3
     participants, the reference level without data, or a single level give
     no model; a condition level without data is left out of the model (its
-    contrasts are NaN); a term whose design is rank-deficient is not tested.
+    contrasts are NaN); aliased design columns are dropped as lme4 does (the likelihood-ratio df
+    is the rank difference), and a term none of whose columns is estimable is not tested.
     """
     if not 0.0 < alpha < 1.0:
         raise AnalysisError(f"alpha must be in (0, 1), got {alpha}")

@@ -672,3 +672,32 @@ def test_p_value_never_underflows_to_zero():
     # ordinary values untouched; R: 2 * pnorm(-2), 2 * pt(-2, 5)
     assert reference_test(2.0, 1.0, np.inf)["p_unc"] == pytest.approx(0.04550026390, rel=1e-8)
     assert reference_test(2.0, 1.0, 5.0)["p_unc"] == pytest.approx(0.1019394788, rel=1e-8)
+
+
+def test_an_aliased_interaction_column_is_dropped_as_lme4_does():
+    """Review: with dynamic_nolpv at trial 1 only, its interaction column is aliased; the whole
+    interaction model was refused, the interaction "not tested; dropped" and the contrasts came from
+    y ~ condition (dynamic_nolpv - none 1.04, p 7e-5) where lme4 drops that one column and keeps the
+    interaction (chi2 22.1, df 2): dynamic_nolpv - none 0.411, p 0.104.
+    R: tests/analysis/r/lmm_rank_deficient_reference.R (anova of ML fits, contest1D of the REML fit)."""
+    selection = fit_selected_lmm(_load("lmm_nolpv_one_trial.csv"), "y")
+    interaction = selection.steps[0]
+    assert interaction["decision"] == "kept"
+    assert interaction["df"] == 2
+    assert interaction["statistic"] == pytest.approx(22.10169, rel=1e-5)
+    assert interaction["llf_full"] == pytest.approx(-70.90251801, rel=1e-8)
+    assert interaction["llf_reduced"] == pytest.approx(-81.95336532, rel=1e-8)
+    assert selection.final_kind == "interaction"
+    assert any("dropping 1 column(s): conditiondynamic_nolpv:trial" in w for w in selection.warnings)
+    contrasts = selection.contrasts().set_index("contrast")
+    r_values = {  # estimate, SE, Satterthwaite df, p
+        "static - none": (0.33581830625, 0.151270438933, 66.0000000032, 0.0298596064867),
+        "dynamic - none": (-0.903881108333, 0.151270438933, 66.0000000206, 1.02221532129e-07),
+        "dynamic_nolpv - none": (0.411029708333, 0.248993146208, 66.0000000121, 0.103537245443),
+    }
+    for name, (estimate, se, df, p) in r_values.items():
+        row = contrasts.loc[name]
+        assert row["estimate"] == pytest.approx(estimate, rel=1e-6), name
+        assert row["se"] == pytest.approx(se, rel=1e-6), name
+        assert row["df"] == pytest.approx(df, rel=1e-6), name
+        assert row["p_unc"] == pytest.approx(p, rel=1e-5), name
