@@ -323,6 +323,17 @@ class LMMFit:
         return f"{'REML' if self.reml else 'ML'} {MODEL_TERMS[self.kind]}"
 
     @property
+    def participant_variance(self) -> float:
+        """The random-intercept variance as lme4 reports it: ``theta^2 sigma^2`` at the profile optimum
+        when that is below the floor statsmodels is started from (0 at the boundary, where statsmodels'
+        own value is the floor's 1e-10 residual variances), statsmodels' value otherwise."""
+        if self.result is None:
+            return np.nan
+        if self.theta < _THETA_FLOOR:
+            return float(self.theta) ** 2 * float(self.result.scale)
+        return float(np.asarray(self.result.cov_re)[0, 0])
+
+    @property
     def satterthwaite(self) -> Satterthwaite:
         """Covariance ``C`` and Satterthwaite df of this fit (made once; singular: ``tau^2 = 0``).
 

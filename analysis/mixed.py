@@ -356,7 +356,7 @@ def _model_row(selection: LMMSelection, trajectory: str) -> dict[str, Any]:
             trial_slope_ci_high=slope["ci_high"],
         )
     if selection.fitted:
-        row["var_participant"] = float(np.asarray(selection.result.cov_re)[0, 0])
+        row["var_participant"] = selection.final_fit.participant_variance
         row["var_residual"] = float(selection.result.scale)
     row.update(
         inference=selection.inference,

@@ -10,7 +10,9 @@ reaching speed), the two normalised tables, the contrast dynamic - dynamic_nolpv
 Satterthwaite t instead of Wald z, standard errors from lme4's covariance (up to 0.9 % apart on
 the unbalanced cells; every estimate and every study-1 number unchanged to the last digit), the
 singular-fit SD values in ``warnings`` (all below 1e-6 residual SDs, at the boundary either way),
-Fig. 6b's normalised panel and Figs. 4b right and 4c. Regenerate them ONLY when a change of results
+Fig. 6b's normalised panel and Figs. 4b right and 4c; and on 2026-12-24 for ``var_participant`` of
+the singular fits in ``study2_models.csv`` (lme4's 0 where statsmodels' start floor gave 1e-15-1e-19;
+nothing else changed). Regenerate them ONLY when a change of results
 is intended, and explain that change in the commit that regenerates them:
 
     python tests/analysis/make_golden_tables.py

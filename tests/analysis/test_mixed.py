@@ -181,9 +181,12 @@ def test_reml_fixed_effects_match_lme4(name, kind):
     if var_participant == 0.0:
         assert fit.singular and cov_re < 1e-8 * var_residual
         assert any("singular fit" in w for w in fit.warnings)
+        # what the tables report: lme4's 0 at the boundary, not statsmodels' floor (review: 4e-11)
+        assert fit.participant_variance < 1e-15 * var_residual
     else:
         assert not fit.singular
         assert cov_re == pytest.approx(var_participant, rel=RTOL)
+        assert fit.participant_variance == cov_re
 
 
 @pytest.mark.parametrize(("name", "kind"), _CASES)
