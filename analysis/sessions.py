@@ -307,21 +307,45 @@ def load_sessions(data_dir: Path, *, include_simulated: bool = False,
 def resolve_mvc(session: SessionData) -> tuple[dict[str, float], str]:
     """Per-muscle MVC in mV and where it came from (Section V-A normalisation).
 
-    In order: the manifest's ``mvc_mv``; else the largest ``mvc_rms_mv`` in
-    the MVC trials' results; else the largest 300 ms RMS envelope peak of the
-    MVC trials' ``emg.tsv``. Raises :class:`MissingMVCError` when none exists.
-    Non-positive or non-finite values are dropped.
+    For each muscle, in order: the manifest's ``mvc_mv``; else the largest ``mvc_rms_mv`` in the
+    complete MVC trials' results; else the largest 300 ms RMS envelope peak of their ``emg.tsv``.
+    Non-positive or non-finite values are dropped. The source names each place used, and says
+    when the manifest's value differs from the MVC trials' own by more than 2 % (the runner kept
+    the largest of every attempt, one run again for an artefact included, in sessions written
+    before 2026-12-24). Raises :class:`MissingMVCError` when no muscle has one.
     """
-    values = _positive(session.manifest.mvc_mv or {})
-    if values:
-        return values, f"{MANIFEST_FILE} mvc_mv"
     mvc_trials = session.trials_of("mvc")
+    manifest = _positive(session.manifest.mvc_mv or {})
     from_results: dict[str, float] = {}
     for trial in mvc_trials:
         for muscle, value in _positive(trial.sidecar.results.get("mvc_rms_mv") or {}).items():
             from_results[muscle] = max(value, from_results.get(muscle, 0.0))
-    if from_results:
-        return from_results, "MVC trial results"
+    from_emg = {} if set(MUSCLES) <= set(manifest) | set(from_results) else _mvc_from_emg(mvc_trials)
+    values: dict[str, float] = {}
+    used: dict[str, list[str]] = {}
+    for muscle in MUSCLES:
+        for source, found in ((f"{MANIFEST_FILE} mvc_mv", manifest), ("MVC trial results", from_results),
+                              (f"MVC trial {EMG_FILE} (envelope peak)", from_emg)):
+            if muscle in found:
+                values[muscle] = found[muscle]
+                used.setdefault(source, []).append(muscle)
+                break
+    if not values:
+        raise MissingMVCError(
+            f"{session.rel}: no MVC ({MANIFEST_FILE} has no mvc_mv and no MVC trial gives one); "
+            "EMG activation is left empty"
+        )
+    parts = [name if len(used) == 1 else f"{name} for {', '.join(muscles)}" for name, muscles in used.items()]
+    differ = [f"{m} {manifest[m]:.3g} against {from_results[m]:.3g} mV" for m in MUSCLES
+              if m in manifest and m in from_results
+              and abs(manifest[m] - from_results[m]) > 0.02 * from_results[m]]
+    if differ:
+        parts.append(f"differs from the MVC trials' own ({'; '.join(differ)})")
+    return values, "; ".join(parts)
+
+
+def _mvc_from_emg(mvc_trials: list[TrialData]) -> dict[str, float]:
+    """Each muscle's largest 300 ms RMS envelope peak over the MVC trials' ``emg.tsv``."""
     from_emg: dict[str, float] = {}
     for trial in mvc_trials:
         try:
@@ -335,13 +359,7 @@ def resolve_mvc(session: SessionData) -> tuple[dict[str, float], str]:
             continue
         for i, muscle in enumerate(muscles):
             from_emg[muscle] = max(float(np.max(env[:, i])), from_emg.get(muscle, 0.0))
-    from_emg = _positive(from_emg)
-    if from_emg:
-        return from_emg, f"MVC trial {EMG_FILE} (envelope peak)"
-    raise MissingMVCError(
-        f"{session.rel}: no MVC ({MANIFEST_FILE} has no mvc_mv and no MVC trial gives one); "
-        "EMG activation is left empty"
-    )
+    return _positive(from_emg)
 
 
 def _trial_folder(record: TrialRecord) -> str:

@@ -238,9 +238,13 @@ def run_mvc(ctx: BlockContext, record: TrialRecord, block) -> None:
         values = mvc_peak_mv(data.emg_mv, rate, channels) if data.emg_mv is not None else {}
         if not values:
             raise TrialAborted("MVC trial recorded too little EMG to compute its envelope")
-        merged = dict(ctx.store.manifest.mvc_mv or {})
-        for name, value in values.items():
-            merged[name] = max(value, merged.get(name, 0.0))
+        # the largest of this trial and the other complete MVC trials: an attempt run again (an
+        # artefact) no longer counts, as a running maximum over the manifest kept it
+        merged = dict(values)
+        for other in ctx.store.manifest.trials:
+            if other.kind == "mvc" and other.status == "complete" and other.index != record.index:
+                for name, value in (ctx.store.trial_results(other).get("mvc_rms_mv") or {}).items():
+                    merged[name] = max(float(value), merged.get(name, 0.0))
         ctx.store.update(mvc_mv=merged)
         ctx.store.log_event("mvc", json.dumps({k: round(v, 4) for k, v in values.items()}),
                             trial_index=record.index)

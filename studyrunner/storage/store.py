@@ -454,6 +454,16 @@ class SessionStore:
                 raise SessionStoreError(f"cannot keep trial {rec.index}'s folder as an attempt: {error}") from error
             return earlier
 
+    def trial_results(self, record: TrialRecord) -> dict[str, Any]:
+        """The ``results`` of a complete trial's ``trial.json`` ({} when it has none or cannot be read)."""
+        if record.status != "complete" or not record.folder:
+            return {}
+        try:
+            return dict(TrialSidecar.model_validate_json((self.path / record.folder / SIDECAR_FILE).read_bytes())
+                        .results)
+        except (OSError, ValidationError):
+            return {}
+
     def begin_trial(self, record: TrialRecord | PlannedTrial, *, emg_channels: list[str] | None) -> TrialWriter:
         """Start a trial: fresh folder ``trials/<folder_stem>``, status ``running`` (saved).
 

@@ -248,7 +248,9 @@ def test_mvc_from_manifest_then_trial_results_then_emg(tmp_path):
     levels = {"FCU": 0.6, "FCR": 0.5, "ECU": 0.4, "ECR": 0.3}
     folder = _session(tmp_path, "01", trials=[_mvc_trial(1, levels, results=True), _tracking(2, emg=True)])
     values, source = resolve_mvc(load_session(folder, tmp_path))
-    assert source == "session.json mvc_mv" and values == {m: 0.5 for m in MUSCLES}
+    assert values == {m: 0.5 for m in MUSCLES}
+    assert source == ("session.json mvc_mv; differs from the MVC trials' own (FCU 0.5 against 0.6 mV; "
+                      "ECU 0.5 against 0.4 mV; ECR 0.5 against 0.3 mV)")  # FCR agrees
 
     folder = _session(tmp_path, "02", trials=[_mvc_trial(1, levels, results=True), _tracking(2)], mvc_mv=None)
     values, source = resolve_mvc(load_session(folder, tmp_path))
@@ -260,6 +262,17 @@ def test_mvc_from_manifest_then_trial_results_then_emg(tmp_path):
     # envelope peak of a constant-RMS carrier sum: the RMS, with a little ripple
     assert values == pytest.approx(levels, rel=0.05)
     assert all(values[m] >= levels[m] * 0.99 for m in MUSCLES)
+
+
+def test_a_muscle_the_manifest_lacks_takes_the_mvc_trials_value(tmp_path):
+    """Review: a muscle whose manifest MVC was 0 or missing got no EMG activation at all although the
+    MVC trial gives one."""
+    levels = {"FCU": 0.6, "FCR": 0.5, "ECU": 0.4, "ECR": 0.3}
+    folder = _session(tmp_path, "01", trials=[_mvc_trial(1, levels, results=True), _tracking(2, emg=True)],
+                      mvc_mv={"FCU": 0.6, "FCR": 0.5, "ECU": 0.0})
+    values, source = resolve_mvc(load_session(folder, tmp_path))
+    assert values == {"FCU": 0.6, "FCR": 0.5, "ECU": 0.4, "ECR": 0.3}
+    assert source == "session.json mvc_mv for FCU, FCR; MVC trial results for ECU, ECR"
 
 
 def test_missing_mvc_is_reported_not_fatal(tmp_path):

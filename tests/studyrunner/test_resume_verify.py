@@ -196,3 +196,26 @@ def test_failed_resume_does_not_count_and_leaves_the_manifest(rest_session, tmp_
     monkeypatch.undo()
     assert main(["resume", str(session), "--no-display"]) == 0
     assert _manifest(session).resumes == before.resumes + 1
+
+
+def test_an_mvc_trial_run_again_replaces_its_attempt_in_the_sessions_mvc(tmp_path):
+    """Review: the session's mvc_mv was a running maximum over every MVC attempt, so an attempt run
+    again for an artefact still set the EMG normalisation of the whole session."""
+    mvc = {"id": "mvc", "kind": "mvc", "duration_s": 2, "repetitions": 1, "directions": ["flexion", "extension"]}
+    protocol = tmp_path / "mvc.yaml"
+    protocol.write_text(yaml.safe_dump({"study_id": "mvcstudy", "version": "1", "emg": {"channels": ["FCU", "ECR"]},
+                                        "blocks": [mvc]}, sort_keys=False))
+    outcome = start_session(protocol, "V01", RunOptions(data_dir=tmp_path / "data", dry_run=True, display=False))
+    assert outcome.status == "complete", outcome.reason
+    from studyrunner.storage.store import SessionStore
+
+    with SessionStore.open(outcome.path, lock=True) as store:
+        first = store.manifest.trials[0]
+        store.update(mvc_mv={**store.manifest.mvc_mv, "FCU": 99.0})  # what an artefact in trial 1 left
+        store.repeat_trial(first, "cable artefact")
+    assert main(["resume", str(outcome.path), "--yes", "--no-display"]) == 0
+    after = _manifest(outcome.path)
+    results = [TrialSidecar.model_validate_json((outcome.path / t.folder / "trial.json").read_text())
+               .results["mvc_rms_mv"] for t in after.trials]
+    assert after.mvc_mv == {m: max(r.get(m, 0.0) for r in results) for m in ("FCU", "ECR")}
+    assert after.mvc_mv["FCU"] < 99.0
