@@ -112,8 +112,14 @@ def reference_period_s(trial: TrialData) -> float:
     return 4.0 * _amplitude_deg(trial) / value
 
 
-def trial_metrics(trial: TrialData, mvc_mv: dict[str, float] | None) -> dict[str, float]:
-    """Every metric of one trial (NaN where it does not apply); see the module docstring."""
+def trial_metrics(trial: TrialData, mvc_mv: dict[str, float] | None, *,
+                  emg_problems: list[str] | None = None) -> dict[str, float]:
+    """Every metric of one trial (NaN where it does not apply); see the module docstring.
+
+    An EMG stream that gives no activation (unreadable, shorter than the 300 ms window, nothing
+    after the start transient) raises :class:`AnalysisError` like any other problem, unless
+    ``emg_problems`` is a list: then only the EMG columns stay empty and the reason is appended.
+    """
     out = {name: math.nan for name in METRIC_COLUMNS}
     kin = trial.kin()
     t = kin["t"].to_numpy()
@@ -153,19 +159,29 @@ def trial_metrics(trial: TrialData, mvc_mv: dict[str, float] | None) -> dict[str
     if torque.size:
         out["torque_mean_abs_nm"] = float(np.mean(np.abs(torque)))
 
-    loaded = trial.emg()
-    if loaded is not None and mvc_mv:
-        frame, emg_rate = loaded
-        muscles = [m for m in MUSCLES if m in frame.columns and m in mvc_mv]
-        if muscles:
-            env = emg_envelope(frame[muscles].to_numpy(), emg_rate)
-            t_emg = frame["t"].to_numpy()
-            window = t_emg >= t_from
-            if not window.any():
-                raise AnalysisError("emg.tsv has no samples after the start transient")
-            for i, muscle in enumerate(muscles):
-                out[f"emg_{muscle}"] = mvc_fraction(env[window, i], mvc_mv[muscle])
+    try:
+        out.update(_emg_metrics(trial, mvc_mv, t_from))
+    except AnalysisError as error:
+        if emg_problems is None:
+            raise
+        emg_problems.append(str(error))
     return out
+
+
+def _emg_metrics(trial: TrialData, mvc_mv: dict[str, float] | None, t_from: float) -> dict[str, float]:
+    """``emg_<muscle>``: the mean MVC fraction of each muscle's envelope after ``t_from`` (Section V-A)."""
+    loaded = trial.emg()
+    if loaded is None or not mvc_mv:
+        return {}
+    frame, emg_rate = loaded
+    muscles = [m for m in MUSCLES if m in frame.columns and m in mvc_mv]
+    if not muscles:
+        return {}
+    env = emg_envelope(frame[muscles].to_numpy(), emg_rate)
+    window = frame["t"].to_numpy() >= t_from
+    if not window.any():
+        raise AnalysisError("emg.tsv has no samples after the start transient")
+    return {f"emg_{muscle}": mvc_fraction(env[window, i], mvc_mv[muscle]) for i, muscle in enumerate(muscles)}
 
 
 @dataclass
@@ -212,12 +228,15 @@ def session_metrics(session: SessionData, progress: ProgressCallback | None = No
         part.done.append(trial.rel)
         if progress is not None:
             progress(f"metrics {counter[0] + len(part.done)}/{counter[1]} {trial.rel}")
+        emg_problems: list[str] = []
         try:
-            values = trial_metrics(trial, mvc)
+            values = trial_metrics(trial, mvc, emg_problems=emg_problems)
             trajectory = trajectory_name(trial)
         except AnalysisError as error:
             part.exclusions.append(Exclusion("trial", trial.rel, str(error)))
             continue
+        part.exclusions.extend(Exclusion("metric", trial.rel, f"EMG columns left empty: {problem}")
+                               for problem in emg_problems)
         planned = trial.sidecar.trial
         part.rows.append({
             "study": session.study_id,

@@ -17,6 +17,7 @@ from fixtures import (
 )
 
 from analysis.columns import ID_COLUMNS, METRIC_COLUMNS
+from analysis.errors import AnalysisError
 from analysis.metrics import (
     TABLE_COLUMNS,
     TRANSIENT_FRACTION,
@@ -250,3 +251,20 @@ def test_reach_speed_leaves_out_targets_already_reached_and_timeouts():
     never = np.full_like(t, 30.0)
     assert np.isnan(reach_speed_deg_s(t, theta * 0.0, never, 2.5))  # wrist never moves: no reach timed
     assert np.isnan(reach_speed_deg_s(t[:1], theta[:1], target[:1], 2.5))
+
+
+def test_an_emg_stream_without_activation_empties_only_the_emg_columns(tmp_path):
+    """Review: an EMG stream shorter than the 300 ms window (or ending before the start transient)
+    dropped the whole trial, torque, tracking error and acceleration with it."""
+    spec = _triangle_spec(1, 40.0, duration_s=5.0, emg=emg_frame(0.2, {m: 0.1 for m in MUSCLES}))
+    session = _load(tmp_path, [spec], mvc_mv=MVC)
+    table = metrics_table([session])
+    assert len(table.frame) == 1
+    row = table.frame.iloc[0]
+    assert all(math.isnan(row[f"emg_{m}"]) for m in MUSCLES)
+    assert math.isfinite(row["torque_mean_abs_nm"]) and math.isfinite(row["accel_mean_abs_deg_s2"])
+    (note,) = [e for e in table.exclusions if e.path.endswith("001_b_none_40dps")]
+    assert note.level == "metric" and note.reason.startswith("EMG columns left empty: ")
+    assert "300 ms" in note.reason
+    with pytest.raises(AnalysisError, match="300 ms"):  # called alone, it still says so
+        trial_metrics(session.trials[0], MVC)
