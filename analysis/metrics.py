@@ -138,7 +138,10 @@ def trial_metrics(trial: TrialData, mvc_mv: dict[str, float] | None, *,
         out["nrmse"] = nrmse(target[ok], theta[ok], 2.0 * _amplitude_deg(trial))
         # lags from a quarter period of lead to three quarters of lag: a slow static model at
         # 2 Hz can lag by more than half a period, which a symmetric window would fold over
-        lag_s = xcorr_lag_s(target[ok], theta[ok], rate_hz, 0.75 * period, max_lead_s=0.25 * period)
+        t_ok = t[ok]
+        even_ok = _even(t_ok, np.ones(t_ok.size, dtype=bool), rate_hz)
+        lag_s = xcorr_lag_s(_on_even_grid(t_ok, target[ok], even_ok), _on_even_grid(t_ok, theta[ok], even_ok),
+                            rate_hz, 0.75 * period, max_lead_s=0.25 * period)
         out["lag_norm"] = lag_s / period
         out["tracking_rmse_deg"] = rmse(target[ok], theta[ok])
     elif trial.kind == "target_reaching":
@@ -151,8 +154,9 @@ def trial_metrics(trial: TrialData, mvc_mv: dict[str, float] | None, *,
         tolerance = (trial.sidecar.reference or {}).get("tolerance_deg", DEFAULT_TOLERANCE_DEG)
         out["reach_speed_deg_s"] = reach_speed_deg_s(t, theta, target, float(tolerance))
 
-    accel = second_derivative(theta, rate_hz)
-    out["accel_mean_abs_deg_s2"] = float(np.mean(np.abs(accel[keep])))
+    grid = _even(t, np.ones(t.size, dtype=bool), rate_hz)
+    accel = second_derivative(_on_even_grid(t, theta, grid), rate_hz)
+    out["accel_mean_abs_deg_s2"] = float(np.mean(np.abs(accel[grid >= t_from])))
 
     torque = kin["torque_nm"].to_numpy()[keep]
     torque = torque[np.isfinite(torque)]
@@ -363,6 +367,25 @@ def _amplitude_deg(trial: TrialData) -> float:
 
 def _positive(value: object) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+
+
+def _even(t: np.ndarray, mask: np.ndarray, rate_hz: float) -> np.ndarray:
+    """The loop's even time grid over the masked samples' span: the filters and the cross-correlation
+    assume even sampling, and ticks the loop skipped after an overrun leave gaps in ``t`` (review:
+    1 % skipped ticks made an 8 deg/s triangle's mean |acceleration| 72 % too large)."""
+    span = t[mask]
+    n = int(round((span[-1] - span[0]) * rate_hz)) + 1
+    grid = span[0] + np.arange(n) / rate_hz
+    if n == span.size and np.allclose(grid, span, rtol=0.0, atol=0.25 / rate_hz):
+        return span  # evenly sampled already: the samples themselves, to the last digit
+    return grid
+
+
+def _on_even_grid(t: np.ndarray, x: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """``x`` at the times ``grid`` (linear interpolation; the samples themselves when ``grid`` is them)."""
+    if grid.size <= t.size and np.array_equal(grid, t[np.searchsorted(t, grid).clip(0, t.size - 1)]):
+        return x[np.searchsorted(t, grid)]
+    return np.interp(grid, t, x)
 
 
 def _rate(t: np.ndarray) -> float:

@@ -268,3 +268,18 @@ def test_an_emg_stream_without_activation_empties_only_the_emg_columns(tmp_path)
     assert "300 ms" in note.reason
     with pytest.raises(AnalysisError, match="300 ms"):  # called alone, it still says so
         trial_metrics(session.trials[0], MVC)
+
+
+def test_ticks_the_loop_skipped_do_not_change_acceleration_or_lag(tmp_path):
+    """Review: after an overrun the loop drops deadlines, leaving gaps in t; the Savitzky-Golay filter
+    and the cross-correlation assumed even sampling (1 % skipped ticks: +72 % acceleration)."""
+    full = _triangle_spec(1, 8.0, duration_s=30.0, lag_s=0.2)
+    whole, _ = _metrics(tmp_path / "whole", full)
+    gappy = _triangle_spec(1, 8.0, duration_s=30.0, lag_s=0.2)
+    rng = np.random.default_rng(3)
+    skipped = rng.choice(np.arange(10, len(gappy.kin) - 10), size=len(gappy.kin) // 100, replace=False)
+    gappy = TrialSpec(planned=gappy.planned, kin=gappy.kin.drop(index=gappy.kin.index[skipped]).reset_index(drop=True),
+                      reference=gappy.reference, emg=gappy.emg)
+    with_gaps, _ = _metrics(tmp_path / "gaps", gappy)
+    assert with_gaps["accel_mean_abs_deg_s2"] == pytest.approx(whole["accel_mean_abs_deg_s2"], rel=0.02)
+    assert with_gaps["lag_norm"] == pytest.approx(whole["lag_norm"], abs=1e-3)
