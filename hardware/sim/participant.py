@@ -27,7 +27,7 @@ class SimulatedParticipant:
     grow with activation, relaxed tone and co-contraction. Motor control
     (Section II-B, H = F + B): visual reaction delay, proprioceptive delay,
     delayed feedback gains, an adaptive internal model (initial error and
-    adaptation time constant) and signal-dependent motor noise. EMG (Section
+    adaptation time constant) and signal-dependent motor noise of each muscle's command. EMG (Section
     V-A): RMS at MVC per muscle in ``MUSCLES`` order (FCU, FCR, ECU, ECR),
     crosstalk, electrode noise, mains hum.
     """
@@ -51,7 +51,7 @@ class SimulatedParticipant:
     feedback_damping_nms_per_rad: float = 0.03
     internal_model_error: float = 0.0
     adaptation_time_s: float = 1.5
-    motor_noise_fraction: float = 0.03
+    motor_noise_fraction: float = 0.0225
     motor_noise_floor_nm: float = 0.005
     mvc_effort: float = 0.95
     emg_mvc_rms_mv: tuple[float, ...] = (0.55, 0.55, 0.55, 0.55)

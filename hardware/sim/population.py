@@ -115,8 +115,10 @@ POPULATION: tuple[Distribution, ...] = (
                  "relative error of the person's initial load-stiffness estimate"),
     Distribution("adaptation_time_s", "lognormal", 1.5, 1.3, 0.8, 3.0,
                  "internal-model adaptation to a changed load within seconds of tracking (Wolpert & Kawato 1998)"),
-    Distribution("motor_noise_fraction", "uniform", 0.03, 0.01, 0.02, 0.04,
-                 "signal-dependent motor noise, force CV of a few % (Harris & Wolpert 1998)"),
+    Distribution("motor_noise_fraction", "uniform", 0.0225, 0.0075, 0.015, 0.03,
+                 "signal-dependent motor noise of each muscle's command, force CV of a few % (Harris & Wolpert "
+                 "1998; Jones, Hamilton & Wolpert 2002); with co-contraction the unassisted net-torque noise is "
+                 "that of a 3 % CV of the net torque"),
     Distribution("motor_noise_floor_nm", "uniform", 0.005, 0.002, 0.003, 0.007,
                  "physiological tremor floor"),
     Distribution("mvc_effort", "uniform", 0.95, 0.05, 0.9, 1.0,

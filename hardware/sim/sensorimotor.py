@@ -17,9 +17,11 @@ intrinsic muscle impedance pulls towards. Modes follow
   (stiffness, damping, friction and bias) plus feedback B: moderate gains on
   the error between the intended and the felt position and velocity, both
   ``proprioceptive_delay_s`` old, smoothed by ``_FEEDBACK_TAU_S`` (a stiff,
-  fast feedback would ring the lightly damped wrist through the delay). Signal-dependent motor noise
-  is added; flexor and extensor excitations come from the signed torque plus
-  co-contraction, so assistance that supplies torque lowers them.
+  fast feedback would ring the lightly damped wrist through the delay). Flexor and
+  extensor commands are the signed torque's share plus co-contraction, and each
+  muscle gets its own signal-dependent motor noise (Harris & Wolpert 1998; Jones,
+  Hamilton & Wolpert 2002), so assistance that supplies the torque lowers the
+  excitations while co-contraction keeps its noise.
 * Adaptation (our choice, after Wolpert & Kawato 1998): the internal model
   learns the net load from the visual tracking error (target and cursor, both
   seen after the reaction delay) by normalised least-mean-squares on
@@ -67,6 +69,7 @@ _NLMS_EPS = 0.1
 _B_MAX = 1.5                    # bound of the learned damping (N m s/rad)
 _FRICTION_V0_RPS = math.radians(1.0)  # smooth sign of the friction regressor
 _COCONTRACTION_CAP = 4.0        # adaptive co-contraction at most this times the baseline
+_SQRT_HALF = math.sqrt(0.5)     # the noise floor is shared by the two muscles
 
 _TRACK, _MVC_F, _MVC_E = ParticipantTask.TRACK, ParticipantTask.MVC_FLEXION, ParticipantTask.MVC_EXTENSION
 
@@ -219,15 +222,18 @@ class MotorController:
         # feedforward through the internal model + delayed feedback
         tau = (self.k_hat * pos_ff + self.b_hat * vel_ff + self.tau0_hat
                + self.f_hat * vel_ff / (abs(vel_ff) + _FRICTION_V0_RPS) + self.tau_fb)
-        tau += (p.motor_noise_floor_nm + p.motor_noise_fraction * abs(tau)) * self.noise_scale * next(self.gauss)
         cc = p.cocontraction_torque_nm + p.adaptive_cocontraction_nm_per_deg * self.e_bar_deg
         cc_cap = _COCONTRACTION_CAP * p.cocontraction_torque_nm
         if cc > cc_cap:
             cc = cc_cap
-        if tau >= 0.0:
-            uf, ue = (tau + cc) / self.tf, cc / self.te
-        else:
-            uf, ue = cc / self.tf, (cc - tau) / self.te
+        # each muscle's command with its own signal-dependent noise (the floor split between the two)
+        t_f = (tau if tau > 0.0 else 0.0) + cc
+        t_e = (-tau if tau < 0.0 else 0.0) + cc
+        floor, frac = p.motor_noise_floor_nm * _SQRT_HALF, p.motor_noise_fraction
+        t_f += (floor + frac * t_f) * self.noise_scale * next(self.gauss)
+        t_e += (floor + frac * t_e) * self.noise_scale * next(self.gauss)
+        uf = (t_f if t_f > 0.0 else 0.0) / self.tf
+        ue = (t_e if t_e > 0.0 else 0.0) / self.te
         return (1.0 if uf > 1.0 else uf), (1.0 if ue > 1.0 else ue), pos_ff, vel_ff
 
     def _adapt(self, e: float, x: float, v: float) -> None:

@@ -27,6 +27,14 @@ Regenerated a third time, on purpose, for issue 12 again: D3's P(z) is now fitte
 with the static part left free (``controller.chirp_plant``) and the map refitted after it, so the
 identified S3/D3 models change once more, and the same streams as above move for the same
 reasons (pressure range, calibration and MVC unchanged).
+
+Regenerated a fourth time, on purpose, for issue 13 (2026-12-24): the simulated person's
+signal-dependent motor noise is drawn for each muscle's command (the signed torque's share plus
+co-contraction) instead of the net torque (Harris & Wolpert 1998; Jones, Hamilton & Wolpert 2002;
+``hardware/sim/FINDINGS.md``), with the noise fraction scaled by 0.75 so the unassisted net-torque
+noise stays near a 3 % CV. Only tracking and reaching move (two draws a tick instead of one);
+pressure range, calibration, MVC and study 1's feedforward trials are unchanged to the last digit
+(the person is relaxed there).
 """
 from __future__ import annotations
 
