@@ -222,11 +222,18 @@ class MotorController:
         # feedforward through the internal model + delayed feedback
         tau = (self.k_hat * pos_ff + self.b_hat * vel_ff + self.tau0_hat
                + self.f_hat * vel_ff / (abs(vel_ff) + _FRICTION_V0_RPS) + self.tau_fb)
+        uf, ue = self._muscle_commands(tau)
+        return uf, ue, pos_ff, vel_ff
+
+    def _muscle_commands(self, tau: float) -> tuple[float, float]:
+        """Flexor and extensor excitations for the net torque ``tau``: each muscle's command (the signed
+        torque's share plus co-contraction) with its own signal-dependent noise, the floor split between
+        the two (Harris & Wolpert 1998; Jones, Hamilton & Wolpert 2002), over its strength, within [0, 1]."""
+        p = self.p
         cc = p.cocontraction_torque_nm + p.adaptive_cocontraction_nm_per_deg * self.e_bar_deg
         cc_cap = _COCONTRACTION_CAP * p.cocontraction_torque_nm
         if cc > cc_cap:
             cc = cc_cap
-        # each muscle's command with its own signal-dependent noise (the floor split between the two)
         t_f = (tau if tau > 0.0 else 0.0) + cc
         t_e = (-tau if tau < 0.0 else 0.0) + cc
         floor, frac = p.motor_noise_floor_nm * _SQRT_HALF, p.motor_noise_fraction
@@ -234,7 +241,7 @@ class MotorController:
         t_e += (floor + frac * t_e) * self.noise_scale * next(self.gauss)
         uf = (t_f if t_f > 0.0 else 0.0) / self.tf
         ue = (t_e if t_e > 0.0 else 0.0) / self.te
-        return (1.0 if uf > 1.0 else uf), (1.0 if ue > 1.0 else ue), pos_ff, vel_ff
+        return (1.0 if uf > 1.0 else uf), (1.0 if ue > 1.0 else ue)
 
     def _adapt(self, e: float, x: float, v: float) -> None:
         """Normalised LMS on the regressors (position, velocity, friction sign, bias)."""
