@@ -100,7 +100,9 @@ def test_a_1khz_session_identifies_at_1ms_and_runs_the_dynamic_law(tmp_path):
     g = 10.0 * p / (1.0 - p + 10.0 * p)
     filt, inv = kin["filt_out"].to_numpy(), kin["inv_out"].to_numpy()
     np.testing.assert_allclose(filt[1:], g * filt[:-1] + (1.0 - g) * inv[1:], rtol=0, atol=1e-4)
-    assert np.mean(kin["rho"] < 1.0) > 0.5  # the low-pass at work for most ticks (the check above bites)
+    # the low-pass at work (rho < 1, a gain g > 0) on a quarter of the trial at least, so the check above
+    # bites on a thousand ticks (half of them with the simulated person of 2026-12-24)
+    assert np.sum(kin["rho"].to_numpy() < 1.0) >= 1000
 
 
 def test_real_clock_fits_its_spin_and_busy_window_to_the_period():

@@ -198,6 +198,7 @@ def test_failed_resume_does_not_count_and_leaves_the_manifest(rest_session, tmp_
     assert _manifest(session).resumes == before.resumes + 1
 
 
+@pytest.mark.slow  # a dry run and its resume: CI runs it (-m slow)
 def test_an_mvc_trial_run_again_replaces_its_attempt_in_the_sessions_mvc(tmp_path):
     """Review: the session's mvc_mv was a running maximum over every MVC attempt, so an attempt run
     again for an artefact still set the EMG normalisation of the whole session."""
