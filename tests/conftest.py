@@ -85,7 +85,8 @@ def children() -> Iterator[ChildProcesses]:
 
 @pytest.fixture
 def tolerate_loop_stalls(monkeypatch):
-    """Identification accepts gaps of up to 0.1 s in a calibration recorded on the wall clock.
+    """Identification accepts gaps of up to 0.1 s in a calibration recorded on the wall clock, and the
+    serial driver a firmware watchdog vent while commanding.
 
     For the whole-session tests paced by the wall clock (``-m paced``, ``-m wallclock``) that check something
     else (how EMG from a device or an LSL stream is recorded, the firmware in the loop): these
@@ -97,3 +98,14 @@ def tolerate_loop_stalls(monkeypatch):
     from controller import identify
 
     monkeypatch.setattr(identify, "MAX_LATE_INTERVAL_S", 0.1)
+    # and a stall of 95 ms (the host loop's or the firmware's stand-in process) makes the firmware's
+    # watchdog vent, which a session on the rig stops for; the rule is tested in tests/hardware/rigserial
+    from hardware.rigserial.driver import SerialRig
+
+    init = SerialRig.__init__
+
+    def tolerant_init(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        self._watchdog_expected = True
+
+    monkeypatch.setattr(SerialRig, "__init__", tolerant_init)
