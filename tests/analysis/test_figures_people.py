@@ -21,9 +21,6 @@ from analysis.sessions import load_sessions
 from analysis.stats import study1_paired_tests
 from analysis.tables import condition_summary, study_rows
 
-# the module's fixture draws every figure of both studies (20 s on the 2-core machine): CI runs it (-m slow)
-pytestmark = pytest.mark.slow
-
 STUDY1 = "study1_model_comparison"
 STUDY2 = "study2_assistance"
 
