@@ -99,9 +99,9 @@ MODEL_TERMS: dict[str, str] = {
 """Fixed-effect terms of each model kind, in lme4 notation."""
 
 _THETA_FLOOR = 1e-5
+"""Smallest theta handed to statsmodels, which inverts the random-effect covariance."""
 _THETA_MAX = 1e8
 """Largest random-intercept SD over residual SD searched (beyond it the residual is numerically 0)."""
-"""Smallest theta handed to statsmodels, which inverts the random-effect covariance."""
 
 _LLF_TOLERANCE = 1e-6
 _BOUNDARY_MESSAGE = "The MLE may be on the boundary of the parameter space."

@@ -138,10 +138,8 @@ def trial_metrics(trial: TrialData, mvc_mv: dict[str, float] | None, *,
         out["nrmse"] = nrmse(target[ok], theta[ok], 2.0 * _amplitude_deg(trial))
         # lags from a quarter period of lead to three quarters of lag: a slow static model at
         # 2 Hz can lag by more than half a period, which a symmetric window would fold over
-        t_ok = t[ok]
-        even_ok = _even(t_ok, np.ones(t_ok.size, dtype=bool), rate_hz)
-        lag_s = xcorr_lag_s(_on_even_grid(t_ok, target[ok], even_ok), _on_even_grid(t_ok, theta[ok], even_ok),
-                            rate_hz, 0.75 * period, max_lead_s=0.25 * period)
+        _, target_even, theta_even = _on_loop_grid(t[ok], rate_hz, target[ok], theta[ok])
+        lag_s = xcorr_lag_s(target_even, theta_even, rate_hz, 0.75 * period, max_lead_s=0.25 * period)
         out["lag_norm"] = lag_s / period
         out["tracking_rmse_deg"] = rmse(target[ok], theta[ok])
     elif trial.kind == "target_reaching":
@@ -154,8 +152,8 @@ def trial_metrics(trial: TrialData, mvc_mv: dict[str, float] | None, *,
         tolerance = (trial.sidecar.reference or {}).get("tolerance_deg", DEFAULT_TOLERANCE_DEG)
         out["reach_speed_deg_s"] = reach_speed_deg_s(t, theta, target, float(tolerance))
 
-    grid = _even(t, np.ones(t.size, dtype=bool), rate_hz)
-    accel = second_derivative(_on_even_grid(t, theta, grid), rate_hz)
+    grid, theta_even = _on_loop_grid(t, rate_hz, theta)
+    accel = second_derivative(theta_even, rate_hz)
     out["accel_mean_abs_deg_s2"] = float(np.mean(np.abs(accel[grid >= t_from])))
 
     torque = kin["torque_nm"].to_numpy()[keep]
@@ -369,23 +367,17 @@ def _positive(value: object) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0
 
 
-def _even(t: np.ndarray, mask: np.ndarray, rate_hz: float) -> np.ndarray:
-    """The loop's even time grid over the masked samples' span: the filters and the cross-correlation
-    assume even sampling, and ticks the loop skipped after an overrun leave gaps in ``t`` (review:
-    1 % skipped ticks made an 8 deg/s triangle's mean |acceleration| 72 % too large)."""
-    span = t[mask]
-    n = int(round((span[-1] - span[0]) * rate_hz)) + 1
-    grid = span[0] + np.arange(n) / rate_hz
-    if n == span.size and np.allclose(grid, span, rtol=0.0, atol=0.25 / rate_hz):
-        return span  # evenly sampled already: the samples themselves, to the last digit
-    return grid
-
-
-def _on_even_grid(t: np.ndarray, x: np.ndarray, grid: np.ndarray) -> np.ndarray:
-    """``x`` at the times ``grid`` (linear interpolation; the samples themselves when ``grid`` is them)."""
-    if grid.size <= t.size and np.array_equal(grid, t[np.searchsorted(t, grid).clip(0, t.size - 1)]):
-        return x[np.searchsorted(t, grid)]
-    return np.interp(grid, t, x)
+def _on_loop_grid(t: np.ndarray, rate_hz: float, *signals: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``(grid, *signals on it)``: the loop's even time grid over ``t``'s span and each signal
+    interpolated onto it (linearly). The filters and the cross-correlation assume even sampling,
+    and ticks the loop skipped after an overrun leave gaps in ``t`` (review: 1 % skipped ticks made
+    an 8 deg/s triangle's mean |acceleration| 72 % too large). An evenly sampled ``t`` is returned
+    with the signals themselves, to the last digit."""
+    n = int(round((t[-1] - t[0]) * rate_hz)) + 1
+    grid = t[0] + np.arange(n) / rate_hz
+    if n == t.size and np.allclose(grid, t, rtol=0.0, atol=0.25 / rate_hz):
+        return (t, *signals)
+    return (grid, *(np.interp(grid, t, x) for x in signals))
 
 
 def _rate(t: np.ndarray) -> float:

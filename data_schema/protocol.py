@@ -106,11 +106,22 @@ PRESSURE_RANGE_VENT_S = 1.0
 WRIST_RANGE_DEG = 90.0
 """Largest wrist angle a target, amplitude or tolerance may name (the wrist moves about +-80 deg)."""
 SERIAL_BYTES_PER_TICK = 45
-"""POLL (7, after the host's leading delimiter) and SAMPLE (37) bytes of one serial exchange
+"""POLL (8 with the host's leading delimiter) and SAMPLE (37) bytes of one serial exchange
 (hardware/firmware/PROTOCOL.md "Framing" and "Baud rate")."""
 FIRMWARE_WATCHDOG_MS = 100
 """The rig firmware vents when no COMMAND or VENT has arrived for this long (PROTOCOL.md "Safety in the firmware");
-a serial rig's loop must tick at least twice in it."""
+a serial rig's loop must tick at least twice in it (:func:`serial_loop_too_slow`)."""
+
+
+def serial_loop_too_slow(loop_rate_hz: float, watchdog_ms: float = FIRMWARE_WATCHDOG_MS) -> str | None:
+    """Why a serial rig cannot run its loop at ``loop_rate_hz``, or None: the firmware vents when no
+    command has come for ``watchdog_ms``, so a period over half of it vents between ticks."""
+    period_ms = 1e3 / loop_rate_hz
+    if period_ms <= watchdog_ms / 2:
+        return None
+    return (f"the serial rig's firmware vents when no command arrives for {watchdog_ms:g} ms, and a "
+            f"{loop_rate_hz:g} Hz loop sends one every {period_ms:.0f} ms: it would vent between ticks; "
+            f"use loop_rate_hz >= {2e3 / watchdog_ms:g}")
 SERIAL_OPTIONS = ("read_timeout_s", "open_timeout_s", "poll_retry_s")
 """``rig.options`` the serial driver takes (``hardware.rigserial.driver.SerialRig``), seconds in (0, 60]."""
 
@@ -284,14 +295,9 @@ class RigSettings(StrictModel):
             if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value <= 60:
                 raise LocatedValueError(f"must be a number of seconds above 0 and at most 60, got {value!r}",
                                         ("options", key))
-        slowest_hz = 2e3 / FIRMWARE_WATCHDOG_MS
-        if self.loop_rate_hz < slowest_hz:
-            raise LocatedValueError(
-                f"the serial rig's firmware vents when no command arrives for {FIRMWARE_WATCHDOG_MS} ms, and a "
-                f"{self.loop_rate_hz:g} Hz loop sends one every {1e3 / self.loop_rate_hz:.0f} ms: it would vent "
-                f"between ticks; use loop_rate_hz >= {slowest_hz:g}",
-                ("loop_rate_hz",),
-            )
+        too_slow = serial_loop_too_slow(self.loop_rate_hz)
+        if too_slow:
+            raise LocatedValueError(too_slow, ("loop_rate_hz",))
         wire_s = SERIAL_BYTES_PER_TICK * 10 / self.baud_rate  # 8N1: 10 bits a byte
         if wire_s > 0.5 / self.loop_rate_hz:
             raise LocatedValueError(

@@ -28,7 +28,7 @@ from typing import Any
 import serial
 from pydantic import ValidationError
 
-from data_schema.protocol import RigCalibration
+from data_schema.protocol import FIRMWARE_WATCHDOG_MS, RigCalibration, serial_loop_too_slow
 from data_schema.rig import RigFlag, RigSample
 
 from ..base import Rig
@@ -207,12 +207,9 @@ class SerialRig(Rig):
                 f"(hardware/firmware, README) or use a host that speaks version {reply.protocol_version}")
         if not reply.configured:
             raise RigFaultError(f"rig firmware {reply.firmware_version} did not accept the HELLO")
-        period_ms = 1e3 / self.loop_rate_hz
-        if reply.watchdog_ms and period_ms > reply.watchdog_ms / 2:
-            raise RigConfigError(
-                f"rig firmware {reply.firmware_version} vents when no command arrives for {reply.watchdog_ms} ms, "
-                f"and a {self.loop_rate_hz:g} Hz loop sends one every {period_ms:.0f} ms: it would vent between "
-                f"ticks; use a loop rate of at least {2e3 / reply.watchdog_ms:g} Hz (rig.loop_rate_hz)")
+        too_slow = serial_loop_too_slow(self.loop_rate_hz, reply.watchdog_ms) if reply.watchdog_ms else None
+        if too_slow:
+            raise RigConfigError(f"rig firmware {reply.firmware_version}: {too_slow} (rig.loop_rate_hz)")
         if reply.max_dkpa < limit_dkpa:  # the firmware lowered the limit: clamp on the host alike
             self.hardware_max_pressure_kpa = reply.max_dkpa / 10.0
         return reply
@@ -295,7 +292,7 @@ class SerialRig(Rig):
             raise RigFaultError(f"the rig's firmware restarted{cause} or lost its configuration during the "
                                 "session: it has vented and refuses commands (check its power and cable)")
         if raw.flags & FwFlag.WATCHDOG and any(self._sent_dkpa) and not self._watchdog_expected:
-            watchdog_ms = self.hello.watchdog_ms if self.hello else 100
+            watchdog_ms = self.hello.watchdog_ms if self.hello else FIRMWARE_WATCHDOG_MS
             raise RigFaultError(f"the rig's firmware watchdog vented the actuators: no command reached it for "
                                 f"{watchdog_ms} ms while a pressure was commanded (a stalled host or link)")
 

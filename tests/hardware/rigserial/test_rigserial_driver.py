@@ -370,5 +370,5 @@ def test_a_watchdog_vent_after_the_host_stopped_asking_for_pressure_is_no_fault(
 
 
 def test_a_loop_slower_than_twice_the_watchdog_is_refused_at_the_handshake(fil_factory):
-    with pytest.raises(RigConfigError, match=r"vents when no command arrives for 100 ms.*at least 20 Hz"):
+    with pytest.raises(RigConfigError, match=r"vents when no command arrives for 100 ms.*loop_rate_hz >= 20"):
         fil_factory(loop_rate_hz=10.0)
