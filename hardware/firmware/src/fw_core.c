@@ -243,13 +243,16 @@ void fw_core_step(fw_core_t *c)
     int b;
     uint8_t ok;
     hal_wdt_kick();
-    run_watchdog(c);
+    /* input first: a COMMAND already waiting in the receive buffer feeds the watchdog before it is
+     * checked, so a late pass (or the host build's process descheduled) does not vent on a command
+     * that is already there; without input the check still runs on every pass */
     while ((b = hal_uart_read_byte()) >= 0) {
         if (fw_parser_feed(&c->parser, (uint8_t)b)) {
             dispatch(c);
         }
         run_watchdog(c);
     }
+    run_watchdog(c);
     if ((uint32_t)(hal_micros() - c->last_encoder_us) >= ENCODER_CHECK_US) {
         (void)check_encoder(c, &ok);
     }
