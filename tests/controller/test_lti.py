@@ -317,3 +317,70 @@ def test_quantised_output_is_not_mistaken_for_saturation():
     fit = fit_output_error(u, y, DT)
     mag_err, phase_err = _normalised_errors(plant, fit.tf, 2.0)
     assert mag_err < 0.05 and phase_err < 3.0
+
+
+# -- unity DC gain (Section III-B, after Eq. 15) --------------------------------------
+def _unit_gain_reference(u: np.ndarray, y: np.ndarray, start: DiscreteTF) -> tuple[np.ndarray, np.ndarray]:
+    """An independent constrained fit: ``b_1 = A(1) - b_0`` eliminated, scipy's LM on ``(b_0, a_1, a_2)``
+    from ``start`` (the model at rest under ``u[0]``, as :func:`fit_output_error` assumes)."""
+    from scipy import optimize
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        a = np.r_[1.0, p[1:]]
+        b = np.r_[p[0], np.sum(a) - p[0]]
+        return y - (signal.lfilter(b, a, u - u[0]) + u[0])
+
+    p0 = np.r_[start.num[0] / start.dc_gain(), start.den[1:]]
+    r = optimize.least_squares(residual, p0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    a = np.r_[1.0, r.x[1:]]
+    return np.r_[r.x[0], np.sum(a) - r.x[0]], a
+
+
+@pytest.mark.parametrize(("gain", "zero", "seed"), [(1.3, -0.5, 0), (0.8, 0.3, 1), (1.0, -0.2, 2)])
+def test_unit_dc_gain_fit_is_the_constrained_least_squares_optimum(gain, zero, seed):
+    # a static map whose scale is off by `gain` in front of P: the free fit takes the gain up,
+    # the constrained one must find the best P with P(1) = 1, not the free one divided by its gain
+    plant = known_plant(zero=zero, gain=gain)
+    u = static_map(chirp_input())
+    y = noisy(plant.simulate(u), seed, snr_db=25.0)
+    free = fit_output_error(u, y, DT, max_zero_radius=0.99)
+    fit = fit_output_error(u, y, DT, max_zero_radius=0.99, unit_dc_gain=True, init=free.tf)
+    assert fit.tf.dc_gain() == pytest.approx(1.0, abs=1e-12)
+    b_ref, a_ref = _unit_gain_reference(u, y, free.tf)
+
+    def cost(b: np.ndarray, a: np.ndarray) -> float:
+        return float(np.sum((y - (signal.lfilter(b, a, u - u[0]) + u[0])) ** 2))
+
+    # the same optimum (the cost is flat along it to ~1e-10: parameters agree to ~1e-5)
+    assert cost(np.array(fit.tf.num), np.array(fit.tf.den)) == pytest.approx(cost(b_ref, a_ref), rel=1e-9)
+    np.testing.assert_allclose(fit.tf.den, a_ref, atol=1e-4)
+    np.testing.assert_allclose(fit.tf.num, b_ref, rtol=1e-3, atol=1e-5 * np.max(np.abs(b_ref)))
+    normalised = DiscreteTF([b / free.tf.dc_gain() for b in free.tf.num], free.tf.den, DT)
+    zi = signal.lfilter_zi(normalised.num, normalised.den) * u[0]
+    e_norm = y - signal.lfilter(normalised.num, normalised.den, u, zi=zi)[0]
+    assert fit.nrmse <= np.linalg.norm(e_norm) / np.linalg.norm(y - y.mean()) + 1e-12
+    if gain == 1.0:  # the constraint holds for the truth: both fits find the same P
+        assert fit.nrmse == pytest.approx(free.nrmse, rel=1e-3)
+
+
+def test_unit_dc_gain_jacobian_matches_finite_differences():
+    from controller.lti import _UnitGainOutputError
+
+    rng = np.random.default_rng(3)
+    us, ys = rng.normal(size=400), rng.normal(size=400)
+    problem = _UnitGainOutputError(us, ys, 2, 2, 0.99, 1.7)
+    x = np.array([0.4, -1.2, 0.5])
+    jac = problem.jacobian(x)
+    h = 1e-6
+    numeric = np.column_stack([(problem.residual(x + h * e) - problem.residual(x - h * e)) / (2 * h)
+                               for e in np.eye(x.size)])
+    np.testing.assert_allclose(jac, numeric, rtol=1e-5, atol=1e-7)
+    b, a, _, _ = problem.unpack(x)
+    assert np.sum(b) / np.sum(a) == pytest.approx(1.7, rel=1e-12)  # unit gain of the unscaled P
+    assert np.all(np.abs(np.roots(b)) < 0.99)
+
+
+def test_unit_dc_gain_needs_the_minimum_phase_parameterisation():
+    u = chirp_input()
+    with pytest.raises(ModelError, match="unit_dc_gain needs max_zero_radius"):
+        fit_output_error(u, u, DT, unit_dc_gain=True)
