@@ -82,6 +82,19 @@ def _mismatch(shot: np.ndarray, reference: np.ndarray) -> float:
     return float((np.abs(shot.astype(int) - reference.astype(int)).max(axis=2) > 2).mean())
 
 
+def _drawn_shot(display: str, expected: np.ndarray, timeout_s: float = 10.0) -> np.ndarray:
+    """A screenshot of a guide showing a frozen state, once its top-left ``expected.shape`` matches
+    ``expected`` (the guide draws at 30 Hz, but on a loaded machine its first frames after a change
+    can come later than :data:`SETTLE_S`); the last shot when none does within ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    h, w = expected.shape[:2]
+    while True:
+        shot = grab(display)
+        if _mismatch(shot[:h, :w], expected) < 0.001 or time.monotonic() > deadline:
+            return shot
+        time.sleep(0.1)
+
+
 def _columns(rgb: np.ndarray, colour: str, tol: int = 30) -> np.ndarray:
     wanted = np.array([int(colour[i:i + 2], 16) for i in (1, 3, 5)])
     return np.where((np.abs(rgb.astype(int) - wanted).sum(axis=2) < tol).any(axis=0))[0]
@@ -254,9 +267,10 @@ def test_the_guide_ignores_the_keyboard_and_a_close_request(xvfb):
         for args in (["mousemove", "640", "400", "click", "1"], ["key", "ctrl+w", "q", "Escape", "alt+F4"]):
             subprocess.run(["xdotool", *args], env=env, check=False, timeout=10)
         time.sleep(SETTLE_S)
-        shot = grab(xvfb)
+        expected = render_offscreen(_state_now(guide.shared), SETTINGS, W, H)
+        shot = _drawn_shot(xvfb, expected)
         assert guide.alive
-        assert _mismatch(shot, render_offscreen(_state_now(guide.shared), SETTINGS, W, H)) < 0.001
+        assert _mismatch(shot, expected) < 0.001
     finally:
         guide.close()
 
@@ -268,12 +282,12 @@ def test_windowed_guide_is_a_plain_window_of_the_set_size(xvfb):
     try:
         guide.begin_trial("assisted_tracking", ParticipantTask.TRACK, {}, 5.0)
         guide.show(-12.0, 3.0)
-        time.sleep(SETTLE_S)
-        shot = grab(xvfb)
         state = _state_now(guide.shared)
+        expected = render_offscreen(state, settings, 800, 600)
+        shot = _drawn_shot(xvfb, expected)
         timing = guide.end_trial()
     finally:
         guide.close()
     assert timing.mode == "windowed"
-    assert _mismatch(shot[:600, :800], render_offscreen(state, settings, 800, 600)) < 0.001  # no WM: at 0, 0
+    assert _mismatch(shot[:600, :800], expected) < 0.001  # no WM: at 0, 0
     assert (shot[600:] != np.array([0x10, 0x20, 0x30])).any(axis=2).all()    # nothing of it below its size

@@ -119,9 +119,23 @@ def test_sigkill_does_not_orphan_the_guide(tmp_path, marker):
     assert leftovers(marker) == []
 
 
-@pytest.mark.parametrize("delay_s", [0.3, 0.6, 1.0])
+def _importing_numpy(pid: int) -> bool:
+    """True once the process has mapped numpy's core extension: it is then past its own handler's
+    installation (``studyrunner.cli.main`` installs it before any heavy import). Before that it is
+    still in the interpreter's start-up (``site``), where no program can catch a signal."""
+    try:
+        with open(f"/proc/{pid}/maps", encoding="utf-8", errors="replace") as maps:
+            return "_multiarray_umath" in maps.read()
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.3, 0.7])
 def test_ctrl_c_while_starting_prints_one_line(tmp_path, marker, delay_s):
     proc = _start(tmp_path, marker, spy=False)   # python -m studyrunner: the real entry point
+    # counted from numpy's import, not the process start: on a loaded machine the interpreter's own
+    # start-up alone can take longer than a fixed delay
+    wait_for(lambda: _importing_numpy(proc.pid), proc, what="numpy's import")
     time.sleep(delay_s)
     proc.send(signal.SIGINT)
     assert shell_status(proc.wait()) == 130, proc.stdout() + proc.stderr()
