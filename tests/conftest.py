@@ -38,6 +38,22 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 CHILD_TIMEOUT_S = 20.0
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Test files holding a test marked ``long(seconds)`` come first, the longest first (each file's
+    estimate is the sum of its ``long`` marks); the order within a file and of the other files is kept.
+
+    With ``--dist loadfile`` pytest-xdist hands the files to its workers in this order: the slow
+    stage of ``.ci/run`` then does not end with one worker on a file of minutes while the other idles
+    (longest first is the classic schedule of the longest jobs first)."""
+    weight: dict[str, float] = {}
+    for item in items:
+        mark = item.get_closest_marker("long")
+        if mark is not None:
+            weight[item.nodeid.split("::", 1)[0]] = weight.get(item.nodeid.split("::", 1)[0], 0.0) + float(mark.args[0])
+    if weight:
+        items.sort(key=lambda item: -weight.get(item.nodeid.split("::", 1)[0], 0.0))  # stable
+
+
 class ChildProcesses:
     """Starts ``python -c CODE ARGS...`` children and kills them like a crash would."""
 

@@ -244,6 +244,7 @@ def _dry_run(job: tuple[str, str, str]) -> tuple[str, str | None, str]:
 
 
 @pytest.mark.slow
+@pytest.mark.long(74)
 def test_both_study1_sessions_give_figs_4b_4c_and_5b(tmp_path):
     """Two simulated participants through the small- and the large-pouch protocols as shipped
     (about a minute on two cores), then analyze."""

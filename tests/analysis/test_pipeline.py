@@ -246,6 +246,7 @@ def test_analyze_refuses_the_data_folder_and_a_folder_inside_it(data_dir, capsys
 
 
 @pytest.mark.slow  # several seconds of wall-clock time: CI runs it (-m slow)
+@pytest.mark.long(55)
 def test_analyze_keeps_a_folder_it_did_not_make_unless_forced_then_owns_it(data_dir, tmp_path, capsys):
     out = tmp_path / "theirs"
     (out / "tables").mkdir(parents=True)

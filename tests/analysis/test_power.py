@@ -120,6 +120,7 @@ def test_too_few_resamples_or_participants_are_refused():
 
 
 @pytest.mark.slow  # fits the study-2 mixed models 2 x 10 times
+@pytest.mark.long(115)
 def test_a_strong_effect_is_found_in_every_resample_and_workers_do_not_change_the_result(tmp_path):
     build_study2(tmp_path, participants=["01", "02", "03", "04"], speeds_dps=(8.0,), trials_per_condition=2)
     sessions, _ = load_sessions(tmp_path)

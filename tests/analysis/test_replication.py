@@ -47,6 +47,7 @@ def _means(out: Path) -> pd.DataFrame:
 
 
 @pytest.mark.slow
+@pytest.mark.long(500)
 def test_study1_dynamic_models_beat_static_at_1_and_2_hz(study_results):
     metrics = _means(study_results)
     s1 = metrics[metrics["study"] == "study1_model_comparison"]

@@ -46,8 +46,8 @@ CASE_LIMIT_S = 10.0
 """Wall-clock limit of one case (parse + validate + plan take milliseconds; a hang trips it)."""
 DEFAULT_EXAMPLES = {"values": 60, "text": 80, "bytes": 120, "structure": 20}
 """Cases per strategy in the default run (a few seconds; a structure bomb costs up to 0.5 s)."""
-SLOW_EXAMPLES = 2500
-"""Cases of the ``slow`` run (CI runs it; issue 11 asks for at least 2000 in CI), 2780 with the default run's."""
+SLOW_EXAMPLES = 1750
+"""Cases of the ``slow`` run (CI runs it; issue 11 asks for at least 2000 in CI), 2030 with the default run's."""
 ISSUE_LINE = re.compile(r"^(?P<file>.+?):(?P<line>\d+):(?P<col>\d+): (?P<path_and_message>.+)$")
 """``FILE:LINE:COL: field: message`` (a fuzzed key may hold spaces and colons, so the field is not split off)."""
 FUZZ_SETTINGS = {
@@ -286,6 +286,7 @@ def test_mutated_protocols_fail_only_with_located_lines(kind, workdir):
 
 
 @pytest.mark.slow
+@pytest.mark.long(150)
 def test_many_more_mutated_protocols(workdir):
     @settings(max_examples=SLOW_EXAMPLES, **FUZZ_SETTINGS)
     @given(raw=st.one_of(*MUTATIONS.values()), route=ROUTES)

@@ -19,6 +19,7 @@ def _run(args: list[str], cwd: Path, timeout_s: float) -> subprocess.CompletedPr
 
 
 @pytest.mark.slow  # builds a wheel and a virtual environment: a few minutes
+@pytest.mark.long(140)
 def test_wheel_in_a_fresh_venv_runs_the_demo_outside_the_source_tree(tmp_path):
     wheels, elsewhere = tmp_path / "wheels", tmp_path / "elsewhere"
     elsewhere.mkdir()

@@ -77,6 +77,7 @@ def _check_session_files(session: Path, loop_rate_hz: float = 100.0) -> SessionM
 
 
 @pytest.mark.slow
+@pytest.mark.long(60)
 def test_study2_full_dry_run(tmp_path):
     outcome = start_session(PROTOCOLS / "study2_assistance.yaml", "S01",
                             RunOptions(data_dir=tmp_path, dry_run=True, display=False))
@@ -160,12 +161,13 @@ def test_assistance_direction_of_effect(tmp_path):
 
 
 @pytest.mark.slow  # several seconds of wall-clock time: CI runs it (-m slow)
+@pytest.mark.long(60)
 def test_sigkill_mid_trial_then_resume(tmp_path):
     """A crash loses no sample of a completed trial; the interrupted trial is re-run."""
     doc = _base("kill_test", [
         PRESSURE,
         {"id": "restA", "kind": "rest", "duration_s": 30},
-        {"id": "restB", "kind": "rest", "duration_s": 3000},
+        {"id": "restB", "kind": "rest", "duration_s": 300},  # long enough for the kill to land in it
         {"id": "restC", "kind": "rest", "duration_s": 20},
     ])
     path = _write_protocol(tmp_path, doc)

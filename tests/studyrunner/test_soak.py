@@ -100,6 +100,7 @@ def marker():
 
 
 @pytest.mark.slow
+@pytest.mark.long(235)
 def test_fifty_random_signals_then_the_session_completes(tmp_path, marker):
     rng = random.Random(SEED)
     protocol = _short_demo(tmp_path)
