@@ -428,6 +428,9 @@ def _read_tsv(path: Path, expected_sha256: str | None, required: tuple[str, ...]
     data = _read_bytes(path, name, expected_sha256)
     if not data.strip():
         raise StreamError(f"{name} is empty")
+    if not data.endswith(b"\n"):  # the writers end every row with one: a crash cut the last row short
+        last_line = data.count(b"\n") + 1
+        raise StreamError(f"{name}: line {last_line}: no end of line (truncated or corrupted row)")
     try:
         frame = pd.read_csv(io.BytesIO(data), sep="\t", dtype=np.float64, engine="c")
     except (ValueError, pd.errors.ParserError) as error:

@@ -42,8 +42,9 @@ KIN_COLUMNS: tuple[str, ...] = (
     "filt_out",
     "rho",
     "overrun",
+    "rig_flags",
 )
-"""Columns of ``kin.tsv`` in this order."""
+"""Columns of ``kin.tsv`` in this order (sessions written before 2026-12-24 end at ``overrun``)."""
 
 KIN_UNITS: dict[str, str] = {
     "t": "s",
@@ -60,6 +61,8 @@ KIN_UNITS: dict[str, str] = {
     "filt_out": "deg",
     "rho": "1",
     "overrun": "1 (1 when this tick started late by more than one period)",
+    "rig_flags": "1 (the rig's status bits with this sample, data_schema.rig.RigFlag: 1 vented, 2 watchdog vent, "
+                 "4 encoder fault, 8 pressure fault, 16 load-cell fault, 32 joint limit, 64 command clamped)",
 }
 
 EMG_UNIT = "mV"

@@ -250,7 +250,7 @@ class TrialTick:
         self.show(target, theta, step.tolerance_deg, step.dwell_fraction)
         inv, filt, rho = step.signals
         row = (t, sample.seq, target, theta, u, p_flex_cmd, p_ext_cmd, sample.p_flex_kpa,
-               sample.p_ext_kpa, sample.torque_nm, inv, filt, rho, overrun)
+               sample.p_ext_kpa, sample.torque_nm, inv, filt, rho, overrun, sample.flags)
         self.append(row)
         if self.push is not None:
             self.push(row)

@@ -36,6 +36,8 @@ MOTION_CHANNELS: dict[str, tuple[str, str, str, str]] = {
     "filt_out": ("MISC", "deg", "controller", "output of the LPV filter H(z, rho) (n/a without one)"),
     "rho": ("MISC", NA, "controller", "LPV scheduling variable rho (paper Eq. 20)"),
     "overrun": ("MISC", NA, NA, "1 when the tick started more than one loop period late"),
+    "rig_flags": ("MISC", NA, "rig", "rig status bits with the sample: 1 vented, 2 watchdog vent, 4 encoder fault, "
+                  "8 pressure fault, 16 load-cell fault, 32 joint limit, 64 command clamped"),
 }
 """``kin.tsv`` column -> (BIDS channel type, units, tracked point, description)."""
 _CHANNEL_COLUMNS = ("name", "component", "type", "tracked_point", "units", "description", "sampling_frequency")

@@ -25,7 +25,7 @@ from ..errors import SessionStoreError, TrialAborted, error_chain, interrupt_beh
 from .fileio import atomic_write_bytes, sha256_file
 from .streams import StreamWriter
 
-KIN_FORMATS: dict[str, str] = {"seq": "%.0f", "overrun": "%.0f"}
+KIN_FORMATS: dict[str, str] = {"seq": "%.0f", "overrun": "%.0f", "rig_flags": "%.0f"}
 EMG_FORMATS: dict[str, str] = {"sample_index": "%.0f", "source_time_s": "%.9f"}
 """Integer-valued ``kin.tsv`` columns written without exponent; the rest use the stream defaults."""
 

@@ -81,7 +81,7 @@ def kin_frame(t: np.ndarray, target: np.ndarray, theta: np.ndarray, *, u_kpa: np
         "p_flex_kpa": np.clip(u, 0, None), "p_ext_kpa": np.clip(-u, 0, None),
         "torque_nm": np.zeros(n) if torque_nm is None else torque_nm,
         "inv_out": np.full(n, np.nan), "filt_out": np.full(n, np.nan), "rho": np.full(n, np.nan),
-        "overrun": np.zeros(n),
+        "overrun": np.zeros(n), "rig_flags": np.zeros(n),
     }
     return pd.DataFrame({c: cols[c] for c in KIN_COLUMNS})
 

@@ -35,6 +35,10 @@ co-contraction) instead of the net torque (Harris & Wolpert 1998; Jones, Hamilto
 noise stays near a 3 % CV. Only tracking and reaching move (two draws a tick instead of one);
 pressure range, calibration, MVC and study 1's feedforward trials are unchanged to the last digit
 (the person is relaxed there).
+
+Regenerated a fifth time, on purpose (2026-12-24): ``kin.tsv`` has a new last column, ``rig_flags``
+(the rig's status bits with each sample). Only that column was added to each kin stream; every other
+column of every stream is unchanged to the last digit.
 """
 from __future__ import annotations
 

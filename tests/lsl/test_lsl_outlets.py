@@ -58,7 +58,7 @@ def _channels(inlet) -> list[tuple[str, str]]:
 
 def _kin_row(k: int) -> tuple:
     return (0.01 * k, k, 10.0 * np.sin(0.1 * k), 9.5 + 1e-7 * k, -3.25, 0.0, 3.25, 0.1, 3.0, 0.02 * k,
-            np.nan, 1.5, 0.5, k % 2)
+            np.nan, 1.5, 0.5, k % 2, 64 * (k % 3 == 0))
 
 
 def test_streams_are_named_from_the_session_and_describe_their_channels(outlets):
@@ -140,7 +140,7 @@ def test_close_pushes_what_is_queued_and_then_pushing_is_an_error(outlets):
 
 
 def test_a_row_of_the_wrong_length_is_refused_at_once(outlets):
-    with pytest.raises(LSLOutletError, match="14 values, got 3"):
+    with pytest.raises(LSLOutletError, match="15 values, got 3"):
         outlets.push_kin((1.0, 2.0, 3.0))
     with pytest.raises(LSLOutletError, match=r"shape \(n, 7\)"):
         outlets.push_emg(np.zeros((4, 5)))

@@ -225,13 +225,15 @@ class Bench:
 
 
 def test_tick_row_holds_sample_target_command_and_signals_in_kin_column_order():
-    bench = Bench(ScriptedStep(u_kpa=12.0), clock=SimClock(2.0))
+    flags = int(RigFlag.COMMAND_CLAMPED | RigFlag.JOINT_LIMIT)  # the rig's own flags, as it reported them
+    bench = Bench(ScriptedStep(u_kpa=12.0), clock=SimClock(2.0), rig=ScriptedRig(flags=flags).open())
     bench.tick.t0 = 2.0
     bench.clock.sleep_until(2.03)
     assert bench.tick(3, 2.03) is True
     expected = {"t": 0.03, "seq": 1, "target_deg": 4.03, "theta_deg": 2.5, "u_kpa": 12.0,
                 "p_flex_cmd_kpa": 12.0, "p_ext_cmd_kpa": 0.0, "p_flex_kpa": 11.0, "p_ext_kpa": 0.5,
-                "torque_nm": -0.1, "inv_out": 0.1, "filt_out": 0.2, "rho": 0.3, "overrun": 0}
+                "torque_nm": -0.1, "inv_out": 0.1, "filt_out": 0.2, "rho": 0.3, "overrun": 0,
+                "rig_flags": flags}
     assert bench.row() == pytest.approx(expected, abs=1e-12)
     assert bench.tick.t == pytest.approx(0.03, abs=1e-12)
 
