@@ -6,7 +6,7 @@ D1-D3 the linear dynamics P(z) of Eq. 15 and the approximate inverse F(z) of
 Eq. 16-18, and the figures of its fit. S1-S3 have no P(z): their dynamics are
 the identity with unit DC gain (the gain split between N and P is not
 identifiable, so the static map carries all of the gain; the identified P(z)
-of D1-D3 is fitted with unit DC gain for the same reason, as the paper constrains it, see
+of D1-D3 is normalised to unit DC gain for the same reason, see
 :func:`controller.identify.identify`).
 
 :func:`load_models` and :func:`models_to_file` convert to and from the JSON

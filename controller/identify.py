@@ -18,10 +18,9 @@ runner writes them in ``trial.json``, and returns an
 
 Gain split. The static maps are fitted on quasi-static loops and carry the
 whole static gain; the split of gain between N and P is not identifiable, so
-P(z) is fitted under the paper's constraint of unity DC gain (Section III-B,
-:func:`controller.refine.fit_plant`; the DC gain of a free fit is kept as the fit
-figure ``p_dc_gain``) and S1-S3 have P = 1 (identity with unit DC gain). F(z)
-therefore inverts dynamics only, as its unity DC gain intends.
+the identified P(z) is normalised to unit DC gain (its fitted DC gain is kept
+as the fit figure ``p_dc_gain``) and S1-S3 have P = 1 (identity with unit DC
+gain). F(z) therefore inverts dynamics only, as its unity DC gain intends.
 
 Initial conditions on the chirp. The chirp follows the last loop, which ends
 slowly at 0 kPa, so the plant starts at rest under the first mapped input
@@ -177,7 +176,8 @@ class IdentificationResult:
         ``s3_inverse`` the inverse S3/D3 run (``swap`` | ``exact``, empty otherwise) and
         ``s3_inverse_error_<method>_percent`` what each method costs on the loops (S3/D3,
         NaN otherwise); ``p_poles`` a tuple of the complex poles of P(z) (empty for S models,
-        whose P is 1); ``p_dc_gain`` the DC gain of P fitted without the constraint;
+        whose P is 1); ``p_dc_gain`` the fitted DC gain before normalisation (a refined D3: the
+        least-squares scale of its chirp response onto the angle);
         ``f_dc_gain`` the DC gain of F(z) (NaN for S models).
         """
         rows = []

@@ -504,54 +504,6 @@ class _MinPhaseOutputError(_OutputError):
         return np.r_[g, np.arctanh(k0)]
 
 
-class _UnitGainOutputError(_MinPhaseOutputError):
-    """:class:`_MinPhaseOutputError` constrained to unity DC gain (Section III-B, after Eq. 15: "we
-    constrained the optimization to enforce unity DC gain"): the gain ``g`` is not a parameter
-    but follows from the others, ``g = K A(1) / C_r(1)`` with ``C_r(1) = sum_i r^i c_i`` and
-    ``K = su / sy`` (unity gain of the unscaled ``P``), so ``x = (artanh k_B..., artanh k_A...)``.
-    ``A(1)`` and ``C_r(1)`` are products of ``1 - p`` over roots inside the unit circle: both are
-    positive, so ``g`` is finite and the DC gain cannot change sign."""
-
-    def __init__(self, us: np.ndarray, ys: np.ndarray, nb: int, na: int, radius: float, scale: float) -> None:
-        super().__init__(us, ys, nb, na, radius)
-        self.scale = scale
-        self.n_num = nb - 1
-
-    def _parts(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``b``, ``db/dx``, ``a``, ``da/dx`` (``x`` whole, so the gain's dependence on ``A`` is in
-        ``db/dx``), then ``k_A`` and ``da/dk_A`` as :func:`unpack_stable_params` gives them."""
-        theta_b, a, k, da_dk = unpack_stable_params(x, self.n_num, _K_LIMIT)
-        kb = np.clip(np.tanh(theta_b), -_K_LIMIT, _K_LIMIT)
-        monic, dmonic_dk = poly_from_reflection(kb)
-        shape = monic * self.powers
-        total = float(np.sum(shape))
-        sum_a = float(np.sum(a))
-        g = self.scale * sum_a / total
-        dshape = dmonic_dk * self.powers[:, None] * (1.0 - kb**2)  # d(shape)/d(theta_B)
-        dg_db = -g / total * np.sum(dshape, axis=0)
-        da = da_dk * (1.0 - k**2)  # d(a)/d(theta_A)
-        dg_da = self.scale / total * np.sum(da, axis=0)
-        db = np.hstack((g * dshape + np.outer(shape, dg_db), np.outer(shape, dg_da)))
-        return g * shape, db, a, np.hstack((np.zeros((a.size, self.n_num)), da)), k, da_dk
-
-    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        b, _, a, _, k, da_dk = self._parts(x)
-        return b, a, k, da_dk
-
-    def residual(self, x: np.ndarray) -> np.ndarray:
-        b, a, _, _ = self.unpack(x)
-        return self.ys - (signal.lfilter(b, a, self.v) + self.scale * self.u0)
-
-    def jacobian(self, x: np.ndarray) -> np.ndarray:
-        b, db, a, da, _, _ = self._parts(x)
-        v, n = self.v, self.v.size
-        vf = signal.lfilter([1.0], a, v)
-        wf = signal.lfilter([1.0], a, signal.lfilter(b, a, v))
-        jb = np.column_stack([np.concatenate((np.zeros(i), vf[: n - i])) for i in range(self.nb)])
-        ja = np.column_stack([-np.concatenate((np.zeros(i), wf[: n - i])) for i in range(self.na + 1)])
-        return -(jb @ db + ja @ da)
-
-
 def _oe_start(
     us: np.ndarray, ys: np.ndarray, nb: int, na: int, init: DiscreteTF | None, su: float, sy: float,
     zero_radius: float | None = None,
@@ -592,7 +544,6 @@ def fit_output_error(
     *,
     segment: str = "chirp",
     max_zero_radius: float | None = None,
-    unit_dc_gain: bool = False,
 ) -> OEFit:
     """Output-error identification of P(z), Eq. 13 with the structure of Eq. 15.
 
@@ -607,9 +558,7 @@ def fit_output_error(
     the zeros of ``B`` are kept within that radius the same way (``b_i = g r^i c_i``, ``c`` monic
     from reflection coefficients in (-1, 1)), for a minimum-phase P(z) with "a single real-value
     zero" (Section III-B-2) that its inverse F(z) of Eq. 16-18 can follow; a start with zeros
-    beyond it is mirrored and pulled inside. ``unit_dc_gain`` (needs ``max_zero_radius``): the
-    minimisation is constrained to ``P(1) = 1``, as the paper's (Section III-B, after Eq. 15), by
-    eliminating the gain (:class:`_UnitGainOutputError`); a start of another DC gain is rescaled.
+    beyond it is mirrored and pulled inside.
 
     Raises IdentificationError (``segment`` names the data, "chirp" by default) when the
     data are too short, contain NaN/inf, the input is flat or has under 1 % of its
@@ -628,17 +577,9 @@ def fit_output_error(
     ys = y / sy
     if max_zero_radius is not None and not 0.0 < max_zero_radius <= 1.0:
         raise ModelError(f"fit_output_error: max_zero_radius must be in (0, 1], got {max_zero_radius!r}")
-    if unit_dc_gain and max_zero_radius is None:
-        raise ModelError("fit_output_error: unit_dc_gain needs max_zero_radius (the minimum-phase parameterisation)")
     x0 = _oe_start(us, ys, nb, na, init, su, sy, max_zero_radius)
-    problem: _OutputError
-    if max_zero_radius is None:
-        problem = _OutputError(us, ys, nb, na)
-    elif unit_dc_gain:
-        problem = _UnitGainOutputError(us, ys, nb, na, max_zero_radius, su / sy)
-        x0 = x0[1:]  # the gain follows from the other parameters
-    else:
-        problem = _MinPhaseOutputError(us, ys, nb, na, max_zero_radius)
+    problem = (_OutputError(us, ys, nb, na) if max_zero_radius is None
+               else _MinPhaseOutputError(us, ys, nb, na, max_zero_radius))
     result, n_iter = levenberg_marquardt(problem.residual, problem.jacobian, x0)
     if not np.all(np.isfinite(result.x)) or not np.all(np.isfinite(result.fun)):
         raise IdentificationError("the output-error fit diverged (non-finite parameters)", segment=segment)

@@ -63,7 +63,9 @@ DECONVOLUTION_CUTOFF_HZ = 2.0
 
 @dataclass(frozen=True)
 class PlantFit:
-    """P(z) with unit DC gain, the DC gain of the free fit, and the output-error fit of the stored P."""
+    """P(z) normalised to unit DC gain, its DC gain as fitted (after the joint refinement, the
+    least-squares scale of the model's chirp response onto the angle, :func:`_fixed_plant`), and the
+    output-error fit itself."""
 
     plant: DiscreteTF
     p_dc_gain: float
@@ -91,16 +93,9 @@ class Refinement:
 
 def fit_plant(v: np.ndarray, y: np.ndarray, dt: float, init: DiscreteTF | None = None,
               static_name: str = "static") -> PlantFit:
-    """P(z) by output error on the chirp (Eq. 13, 15), minimum phase, with unit DC gain.
+    """P(z) by output error on the chirp (Eq. 13, 15), minimum phase, normalised to unit DC gain.
 
-    Two fits. First P is fitted freely: its DC gain is the fit figure ``p_dc_gain`` (how far the
-    static map's scale is from the chirp's) and it checks that map and chirp agree in sign. Then
-    the output error is minimised again under the paper's constraint, "unity DC gain" (Section
-    III-B, after Eq. 15; :func:`~controller.lti.fit_output_error` with ``unit_dc_gain``), started
-    from the free fit divided by its DC gain, so the stored P fits the chirp at least as well as
-    that normalised free fit (Levenberg-Marquardt only goes down from its start).
-
-    The free fit is started from ``init`` when given, else from ARX + Steiglitz-McBride
+    Started from ``init`` when given, else from ARX + Steiglitz-McBride
     (:func:`~controller.lti.fit_output_error`), with its zero kept inside the unit
     circle (within :data:`MAX_ZERO_RADIUS`; the paper's single real zero, which F(z) of Eq. 16-18
     follows). When that start ends with a DC gain that is not positive or a pole on the rim of
@@ -119,13 +114,9 @@ def fit_plant(v: np.ndarray, y: np.ndarray, dt: float, init: DiscreteTF | None =
         raise IdentificationError(
             f"P(z) fitted after the {static_name} map has DC gain {gain:.3g}: the map and the chirp "
             "response disagree (sign or scale)", "chirp")
-    free = min(good, key=lambda f: f.nrmse)
-    gain = float(free.tf.dc_gain())
-    start = DiscreteTF([b / gain for b in free.tf.num], free.tf.den, dt)
-    oe = fit_output_error(v, y, dt, init=start, segment="chirp", max_zero_radius=MAX_ZERO_RADIUS, unit_dc_gain=True)
-    if not _regular_tf(oe.tf):  # a pole driven onto the rim: the normalised free fit stands
-        oe = oe_fit_figures(start, v, y, len(start.num) + len(start.den) - 1, oe.n_iter, False)
-    return PlantFit(oe.tf, gain, oe)
+    oe = min(good, key=lambda f: f.nrmse)
+    gain = float(oe.tf.dc_gain())
+    return PlantFit(DiscreteTF([b / gain for b in oe.tf.num], oe.tf.den, dt), gain, oe)
 
 
 def _regular_tf(tf: DiscreteTF) -> bool:

@@ -124,7 +124,9 @@ class FitFigures(StrictModel):
     (S3/D3 only): the RMS of ``inverse(forward(u)) - u`` over the loops for each
     S3 inverse (Section III-C), in percent of the input range; the one the model
     runs is its static payload's ``inverse_method``. ``p_dc_gain`` (D only): the
-    DC gain of P(z) fitted without the unity-gain constraint of the stored P.
+    DC gain of P(z) as fitted, before it was normalised to 1 (for a D3 from the joint refinement,
+    whose P comes with the static part free, the least-squares scale of the stored model's chirp
+    response onto the measured angle, :func:`controller.refine.refine_hammerstein`).
     ``inverse_weighted_error`` (D only): the Eq. 17 cost.
     """
 
