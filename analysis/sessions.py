@@ -43,7 +43,13 @@ import pandas as pd
 import yaml
 from pydantic import ValidationError
 
-from data_schema.channels import EMG_TIME_COLUMNS, KIN_COLUMNS, MUSCLES
+from data_schema.channels import (
+    EMG_PHYSICAL_BOUND_MV,
+    EMG_TIME_COLUMNS,
+    KIN_COLUMNS,
+    KIN_PHYSICAL_BOUNDS,
+    MUSCLES,
+)
 from data_schema.layout import (
     EMG_FILE,
     KIN_FILE,
@@ -118,6 +124,8 @@ class TrialData:
         frame = _read_tsv(self.folder / KIN_FILE, self.record.files.get(KIN_FILE), KIN_REQUIRED)
         for name in _KIN_FINITE:
             _check_finite(np.isfinite(frame[name].to_numpy()), KIN_FILE, f"no finite {name}")
+        for name, bound in KIN_PHYSICAL_BOUNDS.items():
+            _check_bound(frame[name].to_numpy(), bound, KIN_FILE, name)
         _check_time(frame["t"].to_numpy(), KIN_FILE)
         _check_count(len(frame), self.sidecar.samples_kin, KIN_FILE, "samples_kin")
         return frame
@@ -142,6 +150,7 @@ class TrialData:
         if unknown or not muscles:
             raise StreamError(f"{EMG_FILE}: columns {muscles} are not a subset of {list(MUSCLES)}")
         _check_finite(np.isfinite(frame[["t", *muscles]].to_numpy()).all(axis=1), EMG_FILE, "non-finite value")
+        _check_bound(np.abs(frame[muscles].to_numpy()).max(axis=1), EMG_PHYSICAL_BOUND_MV, EMG_FILE, "an EMG sample (mV)")
         t = frame["t"].to_numpy()
         _check_time(t, EMG_FILE)
         _check_count(len(frame), self.sidecar.samples_emg, EMG_FILE, "samples_emg")
@@ -431,6 +440,7 @@ def _read_tsv(path: Path, expected_sha256: str | None, required: tuple[str, ...]
     if not data.endswith(b"\n"):  # the writers end every row with one: a crash cut the last row short
         last_line = data.count(b"\n") + 1
         raise StreamError(f"{name}: line {last_line}: no end of line (truncated or corrupted row)")
+    _check_fields(data, name)
     try:
         frame = pd.read_csv(io.BytesIO(data), sep="\t", dtype=np.float64, engine="c")
     except (ValueError, pd.errors.ParserError) as error:
@@ -453,6 +463,28 @@ def _check_finite(finite: np.ndarray, name: str, problem: str) -> None:
     if not finite.all():
         row = int(np.argmax(~finite)) + 2
         raise StreamError(f"{name}: line {row}: {problem} (truncated or corrupted row)")
+
+
+def _check_fields(data: bytes, name: str) -> None:
+    """Every line has the header's number of fields (a row short of one would be read with its later
+    columns shifted and NaN at the end). One count over the bytes; the lines only when it differs."""
+    header_tabs = data[: data.index(b"\n")].count(b"\t")
+    if data.count(b"\t") == header_tabs * data.count(b"\n"):
+        return
+    for number, line in enumerate(data.split(b"\n")[:-1], 1):
+        tabs = line.count(b"\t")
+        if tabs != header_tabs:
+            raise StreamError(f"{name}: line {number}: {tabs + 1} fields, the header has "
+                              f"{header_tabs + 1} (truncated or corrupted row)")
+
+
+def _check_bound(values: np.ndarray, bound: float, name: str, what: str) -> None:
+    """Raise at the first row whose value is beyond ``+-bound`` (NaN passes: the finite checks' to judge)."""
+    beyond = np.abs(values) > bound
+    if beyond.any():
+        row = int(np.argmax(beyond))
+        raise StreamError(f"{name}: line {row + 2}: {what} is {values[row]:.6g}, beyond the physical bound of "
+                          f"+-{bound:g} (a damaged file)")
 
 
 def _check_time(t: np.ndarray, name: str) -> None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 __all__ = [
     "MUSCLES",
     "KIN_COLUMNS",
+    "KIN_PHYSICAL_BOUNDS",
+    "EMG_PHYSICAL_BOUND_MV",
     "KIN_UNITS",
     "EMG_UNIT",
     "EMG_TIME_COLUMNS",
@@ -65,7 +67,16 @@ KIN_UNITS: dict[str, str] = {
                  "4 encoder fault, 8 pressure fault, 16 load-cell fault, 32 joint limit, 64 command clamped)",
 }
 
+KIN_PHYSICAL_BOUNDS: dict[str, float] = {"u_kpa": 1000.0, "theta_deg": 360.0, "target_deg": 360.0,
+                                          "torque_nm": 1000.0}
+"""Largest magnitude a ``kin.tsv`` column can physically hold (no pouch of the rig reaches 1000 kPa, a
+wrist angle is within a turn, no wrist gives 1000 N m): a value beyond it is a damaged file."""
+
 EMG_UNIT = "mV"
+
+EMG_PHYSICAL_BOUND_MV = 1000.0
+"""Largest magnitude of a raw surface EMG sample: amplifiers saturate in the tens of mV (the Trigno's
+range is +-11 mV); a value beyond it is a damaged file."""
 
 EMG_TIME_COLUMNS: tuple[str, ...] = ("t", "sample_index", "source_time_s")
 """The first columns of ``emg.tsv``, before one column per muscle: ``t`` the sample's time

@@ -73,21 +73,32 @@ def export_bids(data_dir: Path, out_dir: Path, *, include_simulated: bool = Fals
     """Write the BIDS dataset of the one study under ``data_dir`` into ``out_dir`` (module docstring).
 
     ``out_dir`` must be empty or absent; ``overwrite`` replaces an earlier export (a folder whose
-    ``dataset_description.json`` this software generated). Raises :class:`BidsExportError` (only
+    ``dataset_description.json`` this software generated). The dataset is written into a hidden sibling
+    folder and renamed onto ``out_dir`` at the end: an export that fails or is stopped leaves nothing
+    behind, and an earlier export as it was. Raises :class:`BidsExportError` (only
     simulated sessions without ``include_simulated``, several studies, ``out_dir`` in use) and
     :class:`~analysis.errors.NoSessionsError`.
     """
     report = progress or (lambda text: None)
     data_dir, out_dir = Path(data_dir), Path(out_dir)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise BidsExportError(f"workers must be a positive number of worker processes, got {workers!r}")
+    count = MAX_WORKERS if workers is None else workers
     folders, excluded = _select_sessions(data_dir, include_simulated)
-    _prepare_out_dir(out_dir, overwrite)
+    _check_out_dir(out_dir, overwrite)
+    staging = _staging_dir(out_dir)
     report(f"exporting {len(folders)} session(s) to {out_dir}")
-    exported = _export_all(folders, data_dir, out_dir, workers, report, excluded)
-    if not exported:
-        raise NoSessionsError(f"no session under {data_dir} could be exported: " + "; ".join(excluded[:3]))
-    _check_subjects(exported)
-    report("dataset files: dataset_description.json, README, participants.tsv, sessions.tsv")
-    write_dataset_files(out_dir, exported, bids_version=BIDS_VERSION, software=(SOFTWARE_NAME, software_version()))
+    try:
+        exported = _export_all(folders, data_dir, staging, count, report, excluded)
+        if not exported:
+            raise NoSessionsError(f"no session under {data_dir} could be exported: " + "; ".join(excluded[:3]))
+        _check_subjects(exported)
+        report("dataset files: dataset_description.json, README, participants.tsv, sessions.tsv")
+        write_dataset_files(staging, exported, bids_version=BIDS_VERSION, software=(SOFTWARE_NAME, software_version()))
+        _replace_with(out_dir, staging)
+    except BaseException:  # nothing half-written is left behind, whatever stopped the export (Ctrl-C too)
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
     for item in exported:
         excluded.extend(item.skipped)
     return BidsExport(out_dir=out_dir, sessions=exported, excluded=excluded)
@@ -121,11 +132,16 @@ def _select_sessions(data_dir: Path, include_simulated: bool) -> tuple[list[Path
     return folders, excluded
 
 
-def _prepare_out_dir(out_dir: Path, overwrite: bool) -> None:
+def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
+    """``out_dir`` may be written: absent (under folders), empty, or with ``overwrite`` an earlier export."""
+    for parent in out_dir.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise BidsExportError(f"cannot write {out_dir}: {parent} is a file, not a folder")
+            break
     if out_dir.exists() and not out_dir.is_dir():
         raise BidsExportError(f"{out_dir} is a file, not a folder")
     if not out_dir.exists() or not any(out_dir.iterdir()):
-        out_dir.mkdir(parents=True, exist_ok=True)
         return
     if not overwrite:
         raise BidsExportError(f"{out_dir} is not empty; choose an empty folder (or --overwrite an earlier export)")
@@ -136,14 +152,42 @@ def _prepare_out_dir(out_dir: Path, overwrite: bool) -> None:
         ours = False
     if not ours:
         raise BidsExportError(f"{out_dir} holds something other than an export of this software; not replaced")
-    shutil.rmtree(out_dir)
-    out_dir.mkdir(parents=True)
 
 
-def _export_all(folders: list[Path], data_dir: Path, out_dir: Path, workers: int | None,
+def _staging_dir(out_dir: Path) -> Path:
+    """A new hidden sibling of ``out_dir`` (same file system: renamed onto it at the end)."""
+    staging = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(staging, ignore_errors=True)  # left by a killed export of a process of the same id
+        staging.mkdir()
+    except OSError as error:
+        raise BidsExportError(f"cannot write {out_dir}: {error.strerror or error}") from error
+    return staging
+
+
+def _replace_with(out_dir: Path, staging: Path) -> None:
+    """``staging`` becomes ``out_dir``; an earlier export there (checked by :func:`_check_out_dir`) is
+    moved aside first and removed only once the new one is in place."""
+    old = None
+    if out_dir.exists():
+        old = out_dir.parent / f".{out_dir.name}.replaced-{os.getpid()}"
+        shutil.rmtree(old, ignore_errors=True)
+        out_dir.rename(old)
+    try:
+        staging.rename(out_dir)
+    except OSError as error:
+        if old is not None:
+            old.rename(out_dir)
+        raise BidsExportError(f"cannot write {out_dir}: {error.strerror or error}") from error
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _export_all(folders: list[Path], data_dir: Path, out_dir: Path, workers: int,
                 report: Callable[[str], None], excluded: list[str]) -> list[SessionExport]:
     """Every session, in parallel processes when there are several; a session that cannot be used is excluded."""
-    count = min(workers or MAX_WORKERS, os.cpu_count() or 1, len(folders))
+    count = min(workers, os.cpu_count() or 1, len(folders))
     exported: list[SessionExport] = []
 
     def done(k: int, folder: Path, outcome: SessionExport | Exception) -> None:

@@ -29,6 +29,7 @@ import pandas as pd
 from pydantic import ValidationError
 
 from controller.identify import IdentificationResult, identify
+from data_schema.channels import KIN_PHYSICAL_BOUNDS
 from data_schema.layout import KIN_FILE, SIDECAR_FILE, figure_file_name
 from data_schema.model_file import ModelFile, write_model_file
 from data_schema.protocol import DEFAULT_S3_INVERSE
@@ -39,9 +40,10 @@ from .fileio import sha256_file, write_figures
 from .guard import check_output_dir, check_output_file
 
 REQUIRED_KIN_COLUMNS: tuple[str, ...] = ("t", "u_kpa", "theta_deg")
-KIN_BOUNDS: dict[str, float] = {"u_kpa": 1000.0, "theta_deg": 360.0}
-"""Largest magnitude a calibration recording can physically hold: no pneumatic pouch of the rig
-takes 10 bar, no wrist turns a full circle. Beyond it the file is damaged or not a recording."""
+KIN_BOUNDS: dict[str, float] = {name: KIN_PHYSICAL_BOUNDS[name] for name in ("u_kpa", "theta_deg")}
+"""Largest magnitude a calibration recording can physically hold (:data:`data_schema.channels.KIN_PHYSICAL_BOUNDS`:
+no pneumatic pouch of the rig takes 10 bar, no wrist turns a full circle). Beyond it the file is damaged
+or not a recording."""
 MIN_INPUT_SPAN_KPA = 1.0
 """A calibration sweeps the user's pressure range (tens of kPa); an input that spans less is not one."""
 CALIBRATION_KIND = "calibration"

@@ -10,7 +10,7 @@ from fixtures import TrialSpec, emg_frame, rewrite_json, tracking_kin, write_ses
 
 from analysis.errors import NoSessionsError, SimulatedOnlyError, StreamError, UnsupportedSchemaError
 from analysis.sessions import find_session_dirs, load_session, load_sessions, resolve_mvc
-from data_schema.channels import MUSCLES
+from data_schema.channels import KIN_COLUMNS, MUSCLES
 from data_schema.session import PlannedTrial
 from studyrunner.cli._console import StepProgress
 from studyrunner.cli.main import main
@@ -123,14 +123,27 @@ def test_corrupted_stream_with_manifest_hash_is_skipped(tmp_path):
         session.trials[1].kin()
 
 
+def _edit_line(data: bytes, number: int, edit) -> bytes:
+    """``data`` with line ``number`` (1 = the header) split at tabs, edited, joined again."""
+    lines = data.split(b"\n")
+    lines[number - 1] = b"\t".join(edit(lines[number - 1].split(b"\t")))
+    return b"\n".join(lines)
+
+
 @pytest.mark.parametrize("damage, message", [
     (lambda b: b[: len(b) // 2], "truncated"),                  # cut mid-line by a crash
-    (lambda b: b"\n".join(b.split(b"\n")[:3]) + b"\n12.5\t7\n", "line 4: no finite theta_deg"),
+    (lambda b: b"\n".join(b.split(b"\n")[:3]) + b"\n12.5\t7\n", "line 4: 2 fields, the header has 15"),
+    (lambda b: _edit_line(b, 10, lambda f: f[:2] + f[3:]), "line 10: 14 fields, the header has 15"),  # a field lost
+    (lambda b: _edit_line(b, 4, lambda f: f[:3] + [b"nan"] + f[4:]), "line 4: no finite theta_deg"),
+    (lambda b: _edit_line(b, 7, lambda f: f[:3] + [b"1e+200"] + f[4:]),
+     r"line 7: theta_deg is 1e\+200, beyond the physical bound of \+-360"),
+    (lambda b: _edit_line(b, 5, lambda f: f[:4] + [b"-5000"] + f[5:]), r"line 5: u_kpa is -5000, beyond"),
     (lambda b: b[:500] + b[500:].replace(b"\t", b"\tabc", 3), "cannot be parsed as numbers"),
     (lambda b: b.split(b"\n", 1)[0] + b"\n", "no samples"),
     (lambda b: b"", "empty"),
 ])
 def test_damaged_stream_without_hash_is_detected(tmp_path, damage, message):
+    assert KIN_COLUMNS.index("theta_deg") == 3 and KIN_COLUMNS.index("u_kpa") == 4  # the edits above
     folder = _session(tmp_path)
     _forget_hashes(folder)
     kin = folder / "trials" / "002_tracking_static_40dps" / "kin.tsv"
@@ -301,3 +314,19 @@ def test_progress_is_a_live_line_on_a_terminal_and_plain_lines_otherwise():
     with StepProgress("analyze", plain, terminal=False) as lines:
         lines("metrics 1/2")
     assert plain.getvalue().startswith("analyze: metrics 1/2 (")
+
+
+def test_an_emg_sample_beyond_any_amplifier_is_a_damaged_stream(tmp_path):
+    folder = _session(tmp_path, trials=[_tracking(1, emg=True), _tracking(2, "static", emg=True)])
+    _forget_hashes(folder)
+    emg = next((folder / "trials").glob("002_*")) / "emg.tsv"
+    header, *rows = emg.read_bytes().split(b"\n")
+    fields = rows[20].split(b"\t")
+    fields[header.split(b"\t").index(b"FCR")] = b"123456789"  # 123 kV: BDF cannot hold it, no amplifier gives it
+    rows[20] = b"\t".join(fields)
+    emg.write_bytes(b"\n".join([header, *rows]))
+    session = load_session(folder, tmp_path)
+    with pytest.raises(StreamError, match=r"emg.tsv: line 22: an EMG sample \(mV\) is 1.23457e\+08, beyond the "
+                                          r"physical bound of \+-1000"):
+        session.trials[1].emg()
+    session.trials[0].emg()

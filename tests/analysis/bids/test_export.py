@@ -175,6 +175,44 @@ def test_a_folder_that_is_not_empty_is_refused_and_an_earlier_export_replaced_on
     assert not (copy / "stale.txt").exists()
 
 
+def test_a_failed_export_leaves_nothing_and_an_earlier_export_as_it_was(exported, tmp_path, monkeypatch):
+    import analysis.bids.export as export_module
+
+    session, bids, _, _ = exported
+    calls = {"n": 0}
+    write = export_module.write_dataset_files
+
+    def failing(*args, **kwargs):  # the last step: every session's files are written by then
+        calls["n"] += 1
+        raise BidsExportError("the dataset files failed")
+
+    monkeypatch.setattr(export_module, "write_dataset_files", failing)
+    with pytest.raises(BidsExportError, match="the dataset files failed"):
+        export_bids(session.parents[2], tmp_path / "new", include_simulated=True, workers=1)
+    assert calls["n"] == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no folder, no staging left beside it
+    copy = tmp_path / "copy"
+    shutil.copytree(bids, copy)
+    before = sorted(str(p.relative_to(copy)) for p in copy.rglob("*"))
+    with pytest.raises(BidsExportError, match="the dataset files failed"):
+        export_bids(session.parents[2], copy, include_simulated=True, overwrite=True, workers=1)
+    assert sorted(str(p.relative_to(copy)) for p in copy.rglob("*")) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["copy"]
+    monkeypatch.setattr(export_module, "write_dataset_files", write)
+    export_bids(session.parents[2], copy, include_simulated=True, overwrite=True, workers=1)  # it is still ours
+
+
+def test_an_output_under_a_file_and_a_worker_count_below_one_are_refused(exported, tmp_path):
+    session, _, _, _ = exported
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(BidsExportError, match=r"cannot write .*afile/x: .*afile is a file, not a folder"):
+        export_bids(session.parents[2], tmp_path / "afile" / "x", include_simulated=True)
+    for workers in (0, -1):
+        with pytest.raises(BidsExportError, match=f"workers must be a positive number of worker processes, got {workers}"):
+            export_bids(session.parents[2], tmp_path / "out", include_simulated=True, workers=workers)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
 @pytest.mark.parametrize("peak_mv, range_mv", [(0.0, 16.0), (11.0, 16.0), (16.0, 16.0), (16.5, 32.0), (40.0, 64.0)])
 def test_the_bdf_range_doubles_only_for_a_channel_beyond_16_mv(peak_mv, range_mv):
     assert physical_range_mv(peak_mv) == range_mv
