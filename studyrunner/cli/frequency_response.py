@@ -24,20 +24,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--actuator-cutoff-hz", type=float, default=0.5, help="cut-off of the actuator lag S, Hz (default 0.5)"
     )
+    parser.add_argument("--force", action="store_true",
+                        help="replace the figure's files from an earlier run (or write into a session folder)")
 
 
 def run(args: argparse.Namespace) -> int:
     from analysis.figures import design_study
+    from controller.design_study import FILE_STEM
     from studyrunner.errors import StudyRunnerError
+    from studyrunner.storage.guard import check_output_dir
 
     from ._console import StepProgress
 
+    names = [f"{FILE_STEM}.{ext}" for ext in ("csv", "png", "pdf")]
+    check_output_dir(args.out, force=args.force, replaces=names)  # without --force: none of them exists
     try:
         with StepProgress("frequency-response") as progress:
             progress("computing the effort response of no, static and dynamic control (Eq. 10-12)")
             paths = design_study(args.out, alpha=args.alpha, k=args.k, b=args.b, kp=args.kp,
                                  muscle_rise_s=args.muscle_rise_s, actuator_cutoff_hz=args.actuator_cutoff_hz)
     except OSError as error:
+        if not args.force:  # none of them was there: a figure written by half is taken away
+            for name in names:
+                (args.out / name).unlink(missing_ok=True)
         raise StudyRunnerError(f"cannot write the design study into {args.out}: {error}") from error
     for path in paths:
         print(path)

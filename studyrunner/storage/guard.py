@@ -59,6 +59,16 @@ def protected_input(path: str | Path) -> str | None:
     return None
 
 
+def _check_not_under_a_file(path: Path) -> None:
+    """Refuse ``path`` when its nearest existing ancestor is a file (nothing could be made under it;
+    found before the command's work, not by the write at its end)."""
+    for parent in path.parents:
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                raise OutputRefusedError(f"{path}: cannot be written: {parent} is a file, not a folder")
+            return
+
+
 def check_output_file(path: str | Path, *, force: bool = False) -> None:
     """Refuse to write the file ``path`` over an input, into a session folder or over an existing file.
 
@@ -71,6 +81,7 @@ def check_output_file(path: str | Path, *, force: bool = False) -> None:
         raise OutputRefusedError(f"{path}: refused: {reason}; an output never replaces it, not even with --force")
     if path.is_dir():
         raise OutputRefusedError(f"{path}: is a folder, not a file")
+    _check_not_under_a_file(path)
     if force:
         return
     session = session_folder_of(path.parent)
@@ -92,6 +103,7 @@ def check_output_dir(path: str | Path, *, force: bool = False, data_dir: str | P
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise OutputRefusedError(f"{path}: is a file, not a folder")
+    _check_not_under_a_file(path)
     if force:
         return
     session = session_folder_of(path)

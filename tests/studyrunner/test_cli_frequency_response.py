@@ -61,9 +61,38 @@ def test_unwritable_output_is_one_stderr_line_and_exit_2(run_cli, tmp_path, caps
     code = run_cli(["frequency-response", "--out", str(blocker / "fig")])
     captured = capsys.readouterr()
     assert code == 2
-    lines = error_lines(captured.err)
-    assert len(lines) == 1
-    assert lines[0].startswith("studyrunner frequency-response: error: cannot write the design study")
+    assert error_lines(captured.err) == [
+        f"studyrunner frequency-response: error: {blocker / 'fig'}: cannot be written: {blocker} is a file, not a folder"]
+
+
+def test_an_earlier_figure_is_replaced_only_with_force(run_cli, tmp_path, capsys):
+    out = tmp_path / "fig"
+    out.mkdir()
+    (out / FILES[0]).write_text("mine\n")
+    assert run_cli(["frequency-response", "--out", str(out)]) == 2
+    assert error_lines(capsys.readouterr().err) == [
+        f"studyrunner frequency-response: error: {out}: refused: would replace {FILES[0]} there; "
+        "choose another place or pass --force"]
+    assert (out / FILES[0]).read_text() == "mine\n"
+    assert run_cli(["frequency-response", "--out", str(out), "--force"]) == 0
+    pd.testing.assert_frame_equal(pd.read_csv(out / FILES[0]), effort_response(), rtol=1e-8)
+
+
+def test_a_write_failing_half_way_leaves_no_file_of_the_figure(run_cli, tmp_path, capsys, monkeypatch):
+    import analysis.figures as figures
+
+    def full_disk(*args, **kwargs):  # after the CSV: the PNG finds the disk full
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(figures, "_save_png_pdf", full_disk)
+    out = tmp_path / "fig"
+    out.mkdir()
+    (out / "unrelated.txt").write_text("x")
+    assert run_cli(["frequency-response", "--out", str(out)]) == 2
+    assert error_lines(capsys.readouterr().err) == [
+        f"studyrunner frequency-response: error: cannot write the design study into {out}: "
+        "[Errno 28] No space left on device"]
+    assert sorted(p.name for p in out.iterdir()) == ["unrelated.txt"]  # the CSV written before is taken away
 
 
 @pytest.mark.slow  # several seconds of wall-clock time: CI runs it (-m slow)

@@ -116,3 +116,14 @@ def test_a_folder_holding_someone_elses_results_needs_force_unless_marked_as_our
     check_output_dir(out, replaces=("tables", "report.md"), owner_marker=".ours", force=True)
     (out / ".ours").write_text("", encoding="utf-8")
     check_output_dir(out, replaces=("tables", "report.md"), owner_marker=".ours")
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_an_output_under_a_file_is_refused_before_any_work(tmp_path, force):
+    (tmp_path / "afile").write_text("x")
+    for check, target in ((check_output_dir, tmp_path / "afile" / "sub" / "deeper"),
+                          (check_output_file, tmp_path / "afile" / "model.json")):
+        with pytest.raises(OutputRefusedError, match=r"cannot be written: .*afile is a file, not a folder"):
+            check(target, force=force)
+    check_output_dir(tmp_path / "new" / "sub", force=force)    # absent folders under a folder are fine
+    check_output_file(tmp_path / "new" / "model.json", force=force)
