@@ -101,19 +101,21 @@ def children() -> Iterator[ChildProcesses]:
 
 @pytest.fixture
 def tolerate_loop_stalls(monkeypatch):
-    """Identification accepts gaps of up to 0.1 s in a calibration recorded on the wall clock, and the
+    """Identification accepts gaps of up to 0.3 s in a calibration recorded on the wall clock, and the
     serial driver a firmware watchdog vent while commanding.
 
     For the whole-session tests paced by the wall clock (``-m paced``, ``-m wallclock``) that check something
     else (how EMG from a device or an LSL stream is recorded, the firmware in the loop): these
-    shared machines now and then stall a process for 30-80 ms, which no code avoids (the bare
-    loop in ``benchmarks/bench_loop.py`` shows the same), and identification rightly refuses a
-    recording with such a gap (``controller.identify.MAX_LATE_INTERVAL_S``, 30 ms). The rule
-    itself is tested on recordings made in its own tests (``tests/controller``).
+    shared machines now and then stall a process for 30-80 ms, and for up to 150 ms while they run
+    at a third of their speed (a CI rehearsal's demo over the firmware in the loop, 2026-12-24),
+    which no code avoids (the bare loop in ``benchmarks/bench_loop.py`` shows the same), and
+    identification rightly refuses a recording with such a gap
+    (``controller.identify.MAX_LATE_INTERVAL_S``, 30 ms). The rule itself is tested on recordings
+    made in its own tests (``tests/controller``).
     """
     from controller import identify
 
-    monkeypatch.setattr(identify, "MAX_LATE_INTERVAL_S", 0.1)
+    monkeypatch.setattr(identify, "MAX_LATE_INTERVAL_S", 0.3)
     # and a stall of 95 ms (the host loop's or the firmware's stand-in process) makes the firmware's
     # watchdog vent, which a session on the rig stops for; the rule is tested in tests/hardware/rigserial
     from hardware.rigserial.driver import SerialRig
