@@ -215,5 +215,6 @@ def write_report(out_dir: Path, *, data_dir: Path, sessions: list[SessionData], 
     ]
     path = out_dir / "report.md"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    # a path that is not UTF-8 (a data folder named in another encoding) is written with backslash escapes
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8", errors="backslashreplace")
     return path

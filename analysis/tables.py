@@ -84,7 +84,7 @@ def write_csv(frame: pd.DataFrame, path: Path, sort_by: list[str] | None = None)
         if keys:
             out = out.sort_values(keys, kind="mergesort", key=_sort_key)
     text = _formatted_floats(out).to_csv(index=False, float_format=FLOAT_FORMAT, na_rep="", lineterminator="\n")
-    path.write_text(text, encoding="utf-8", newline="\n")
+    path.write_text(text, encoding="utf-8", errors="backslashreplace", newline="\n")  # as report.md
     return path
 
 

@@ -7,6 +7,7 @@ replication table are given directly, so every line of the report is known.
 from __future__ import annotations
 
 import math
+import os
 
 import pandas as pd
 import pytest
@@ -62,6 +63,12 @@ def test_header_counts_sessions_simulated_ones_and_metric_rows(tmp_path, session
     )
     assert lines[4].startswith("Methods in brief: EMG band-pass 20-450 Hz")
     assert "the first 10% of every tracking trial is discarded" in lines[4]
+
+
+def test_a_data_folder_named_in_another_encoding_is_written_with_backslash_escapes(tmp_path, sessions):
+    odd = tmp_path / os.fsdecode(b"data\xff")  # not UTF-8: Python holds it as the surrogate \udcff
+    lines = _report(tmp_path, sessions, data_dir=odd)  # read back as UTF-8: the file is valid UTF-8
+    assert f"Data: `{tmp_path}/data\\udcff`." in lines[2]
 
 
 def test_simulated_sessions_are_said_to_be_excluded_unless_asked(tmp_path, sessions):
