@@ -19,6 +19,7 @@ from __future__ import annotations
 
 __all__ = ["BIDS_VERSION", "BidsExport", "export_bids", "software_version"]
 
+import contextlib
 import json
 import os
 import shutil
@@ -73,9 +74,9 @@ def export_bids(data_dir: Path, out_dir: Path, *, include_simulated: bool = Fals
     """Write the BIDS dataset of the one study under ``data_dir`` into ``out_dir`` (module docstring).
 
     ``out_dir`` must be empty or absent; ``overwrite`` replaces an earlier export (a folder whose
-    ``dataset_description.json`` this software generated). The dataset is written into a hidden sibling
-    folder and renamed onto ``out_dir`` at the end: an export that fails or is stopped leaves nothing
-    behind, and an earlier export as it was. Raises :class:`BidsExportError` (only
+    ``dataset_description.json`` this software generated). The dataset is written into a hidden folder
+    inside ``out_dir`` and moved into place at the end: an export that fails or is stopped leaves nothing
+    behind (a folder it made is removed again), and an earlier export as it was. Raises :class:`BidsExportError` (only
     simulated sessions without ``include_simulated``, several studies, ``out_dir`` in use) and
     :class:`~analysis.errors.NoSessionsError`.
     """
@@ -86,6 +87,7 @@ def export_bids(data_dir: Path, out_dir: Path, *, include_simulated: bool = Fals
     count = MAX_WORKERS if workers is None else workers
     folders, excluded = _select_sessions(data_dir, include_simulated)
     _check_out_dir(out_dir, overwrite)
+    made = not out_dir.exists()
     staging = _staging_dir(out_dir)
     report(f"exporting {len(folders)} session(s) to {out_dir}")
     try:
@@ -95,9 +97,12 @@ def export_bids(data_dir: Path, out_dir: Path, *, include_simulated: bool = Fals
         _check_subjects(exported)
         report("dataset files: dataset_description.json, README, participants.tsv, sessions.tsv")
         write_dataset_files(staging, exported, bids_version=BIDS_VERSION, software=(SOFTWARE_NAME, software_version()))
-        _replace_with(out_dir, staging)
+        _move_into_place(out_dir, staging)
     except BaseException:  # nothing half-written is left behind, whatever stopped the export (Ctrl-C too)
         shutil.rmtree(staging, ignore_errors=True)
+        if made:
+            with contextlib.suppress(OSError):
+                out_dir.rmdir()
         raise
     for item in exported:
         excluded.extend(item.skipped)
@@ -132,8 +137,17 @@ def _select_sessions(data_dir: Path, include_simulated: bool) -> tuple[list[Path
     return folders, excluded
 
 
+_STAGING_PREFIXES = (".partial-", ".replaced-")
+"""Hidden folders an export keeps inside ``out_dir`` while it writes (a killed export may leave one)."""
+
+
+def _ours_in_progress(entry: Path) -> bool:
+    return entry.is_dir() and entry.name.startswith(_STAGING_PREFIXES)
+
+
 def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
-    """``out_dir`` may be written: absent (under folders), empty, or with ``overwrite`` an earlier export."""
+    """``out_dir`` may be written: absent (under folders), empty, or with ``overwrite`` an earlier export.
+    A killed export's hidden folders in it are removed (they hold nothing the user made)."""
     for parent in out_dir.parents:
         if parent.exists():
             if not parent.is_dir():
@@ -141,7 +155,12 @@ def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
             break
     if out_dir.exists() and not out_dir.is_dir():
         raise BidsExportError(f"{out_dir} is a file, not a folder")
-    if not out_dir.exists() or not any(out_dir.iterdir()):
+    if not out_dir.exists():
+        return
+    for entry in out_dir.iterdir():
+        if _ours_in_progress(entry):
+            shutil.rmtree(entry, ignore_errors=True)
+    if not any(out_dir.iterdir()):
         return
     if not overwrite:
         raise BidsExportError(f"{out_dir} is not empty; choose an empty folder (or --overwrite an earlier export)")
@@ -155,33 +174,47 @@ def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
 
 
 def _staging_dir(out_dir: Path) -> Path:
-    """A new hidden sibling of ``out_dir`` (same file system: renamed onto it at the end)."""
-    staging = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
+    """A new hidden folder inside ``out_dir`` (made if absent): on the same file system as the export's place
+    (``out_dir`` may be a drive's mount point), and ``out_dir`` itself is never renamed (it may be the
+    operator's working folder)."""
+    staging = out_dir / f"{_STAGING_PREFIXES[0]}{os.getpid()}"
     try:
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
-        shutil.rmtree(staging, ignore_errors=True)  # left by a killed export of a process of the same id
+        out_dir.mkdir(parents=True, exist_ok=True)
         staging.mkdir()
     except OSError as error:
         raise BidsExportError(f"cannot write {out_dir}: {error.strerror or error}") from error
     return staging
 
 
-def _replace_with(out_dir: Path, staging: Path) -> None:
-    """``staging`` becomes ``out_dir``; an earlier export there (checked by :func:`_check_out_dir`) is
-    moved aside first and removed only once the new one is in place."""
-    old = None
-    if out_dir.exists():
-        old = out_dir.parent / f".{out_dir.name}.replaced-{os.getpid()}"
-        shutil.rmtree(old, ignore_errors=True)
-        out_dir.rename(old)
+def _move_into_place(out_dir: Path, staging: Path) -> None:
+    """The entries of ``staging`` become those of ``out_dir``; an earlier export's entries there (checked
+    by :func:`_check_out_dir`) are moved aside first and removed once the new ones are in place. Renames
+    within one folder: should one fail, what moved is moved back."""
+    old = out_dir / f"{_STAGING_PREFIXES[1]}{os.getpid()}"
+    moved_aside: list[str] = []
+    moved_in: list[str] = []
     try:
-        staging.rename(out_dir)
+        earlier = [e for e in out_dir.iterdir() if e != staging]
+        if earlier:
+            old.mkdir()
+            for entry in earlier:
+                entry.rename(old / entry.name)
+                moved_aside.append(entry.name)
+        for entry in list(staging.iterdir()):
+            entry.rename(out_dir / entry.name)
+            moved_in.append(entry.name)
     except OSError as error:
-        if old is not None:
-            old.rename(out_dir)
+        for name in moved_in:
+            with contextlib.suppress(OSError):
+                (out_dir / name).rename(staging / name)
+        for name in moved_aside:
+            with contextlib.suppress(OSError):
+                (old / name).rename(out_dir / name)
+        with contextlib.suppress(OSError):
+            old.rmdir()
         raise BidsExportError(f"cannot write {out_dir}: {error.strerror or error}") from error
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    staging.rmdir()
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def _export_all(folders: list[Path], data_dir: Path, out_dir: Path, workers: int,

@@ -202,6 +202,23 @@ def test_a_failed_export_leaves_nothing_and_an_earlier_export_as_it_was(exported
     export_bids(session.parents[2], copy, include_simulated=True, overwrite=True, workers=1)  # it is still ours
 
 
+def test_an_export_into_the_working_folder_keeps_that_folder_and_a_killed_exports_leftover_is_cleared(
+        exported, tmp_path, monkeypatch):
+    session, bids, _, _ = exported
+    here = tmp_path / "here"
+    here.mkdir()
+    (here / ".partial-999999").mkdir()  # what a SIGKILLed export leaves
+    (here / ".partial-999999" / "sub-01").mkdir()
+    inode = here.stat().st_ino
+    monkeypatch.chdir(here)
+    export_bids(session.parents[2], Path("."), include_simulated=True, workers=1)
+    assert here.stat().st_ino == inode  # the folder the operator is in was filled, not replaced
+    assert sorted(p.name for p in here.iterdir()) == sorted(p.name for p in bids.iterdir())
+    export_bids(session.parents[2], Path("."), include_simulated=True, overwrite=True, workers=1)
+    assert here.stat().st_ino == inode
+    assert sorted(p.name for p in here.iterdir()) == sorted(p.name for p in bids.iterdir())
+
+
 def test_an_output_under_a_file_and_a_worker_count_below_one_are_refused(exported, tmp_path):
     session, _, _, _ = exported
     (tmp_path / "afile").write_text("x")
