@@ -17,7 +17,7 @@ process of the command, and the command, not each worker, says that it stopped.
 """
 from __future__ import annotations
 
-__all__ = ["default_jobs", "resolve_jobs", "worker_pool", "quiet_worker", "InProcess"]
+__all__ = ["default_jobs", "positive_workers", "resolve_jobs", "worker_pool", "quiet_worker", "InProcess"]
 
 import multiprocessing
 import os
@@ -39,13 +39,16 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def positive_workers(value: object, name: str = "jobs") -> int:
+    """``value`` as a count of worker processes (a positive integer), else :class:`AnalysisError` naming it."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise AnalysisError(f"{name} must be a positive number of worker processes, got {value!r}")
+    return value
+
+
 def resolve_jobs(jobs: int | None) -> int:
-    """``jobs`` checked (a positive integer, at most :func:`default_jobs`); None gives :func:`default_jobs`."""
-    if jobs is None:
-        return default_jobs()
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise AnalysisError(f"jobs must be a positive number of worker processes, got {jobs!r}")
-    return min(jobs, default_jobs())
+    """``jobs`` checked (:func:`positive_workers`, at most :func:`default_jobs`); None gives :func:`default_jobs`."""
+    return default_jobs() if jobs is None else min(positive_workers(jobs), default_jobs())
 
 
 class InProcess(Executor):

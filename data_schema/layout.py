@@ -22,6 +22,7 @@ absolute instant.
 from __future__ import annotations
 
 __all__ = [
+    "file_in_the_way",
     "MANIFEST_FILE",
     "LOCK_FILE",
     "PROTOCOL_FILE",
@@ -52,6 +53,7 @@ __all__ = [
 
 import re
 from datetime import datetime
+from pathlib import Path
 
 MANIFEST_FILE = "session.json"
 LOCK_FILE = "session.lock"
@@ -78,6 +80,15 @@ _PARTICIPANT_ID = re.compile(r"[A-Za-z0-9]+")
 PARTICIPANT_ID_RULE = "a BIDS label: ASCII letters and digits only, no '_', '-' or spaces (e.g. P01)"
 """What :func:`is_participant_id` accepts, for error messages: the BIDS label rule, so ``sub-<id>``
 is a valid BIDS subject (``analysis.bids``)."""
+
+
+def file_in_the_way(path: Path) -> Path | None:
+    """The nearest existing ancestor of ``path`` when it is a file, not a folder (nothing can be made
+    under it), else None: every output folder or file is checked with it before its command works."""
+    for parent in Path(path).parents:
+        if parent.exists() or parent.is_symlink():
+            return None if parent.is_dir() else parent
+    return None
 
 
 def is_participant_id(value: object) -> bool:

@@ -49,9 +49,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         mark = item.get_closest_marker("long")
         if mark is not None:
-            weight[item.nodeid.split("::", 1)[0]] = weight.get(item.nodeid.split("::", 1)[0], 0.0) + float(mark.args[0])
+            weight[item.location[0]] = weight.get(item.location[0], 0.0) + float(mark.args[0])
     if weight:
-        items.sort(key=lambda item: -weight.get(item.nodeid.split("::", 1)[0], 0.0))  # stable
+        items.sort(key=lambda item: -weight.get(item.location[0], 0.0))  # stable
 
 
 class ChildProcesses:

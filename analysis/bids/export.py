@@ -30,11 +30,11 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from data_schema.layout import MANIFEST_FILE
+from data_schema.layout import MANIFEST_FILE, file_in_the_way
 from data_schema.session import SessionManifest
 
 from ..errors import BidsExportError, NoSessionsError, StreamError
-from ..parallel import quiet_worker
+from ..parallel import positive_workers, quiet_worker
 from ..sessions import find_session_dirs
 from .dataset import write_dataset_files
 from .session_export import SessionExport, export_session
@@ -82,9 +82,7 @@ def export_bids(data_dir: Path, out_dir: Path, *, include_simulated: bool = Fals
     """
     report = progress or (lambda text: None)
     data_dir, out_dir = Path(data_dir), Path(out_dir)
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise BidsExportError(f"workers must be a positive number of worker processes, got {workers!r}")
-    count = MAX_WORKERS if workers is None else workers
+    count = MAX_WORKERS if workers is None else positive_workers(workers, "workers")
     folders, excluded = _select_sessions(data_dir, include_simulated)
     _check_out_dir(out_dir, overwrite)
     made = not out_dir.exists()
@@ -148,11 +146,9 @@ def _ours_in_progress(entry: Path) -> bool:
 def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
     """``out_dir`` may be written: absent (under folders), empty, or with ``overwrite`` an earlier export.
     A killed export's hidden folders in it are removed (they hold nothing the user made)."""
-    for parent in out_dir.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise BidsExportError(f"cannot write {out_dir}: {parent} is a file, not a folder")
-            break
+    blocker = file_in_the_way(out_dir)
+    if blocker is not None:
+        raise BidsExportError(f"cannot write {out_dir}: {blocker} is a file, not a folder")
     if out_dir.exists() and not out_dir.is_dir():
         raise BidsExportError(f"{out_dir} is a file, not a folder")
     if not out_dir.exists():

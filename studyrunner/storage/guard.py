@@ -22,6 +22,7 @@ from data_schema.layout import (
     MODELS_FILE,
     PROTOCOL_FILE,
     SIDECAR_FILE,
+    file_in_the_way,
 )
 
 from ..errors import OutputRefusedError
@@ -60,13 +61,11 @@ def protected_input(path: str | Path) -> str | None:
 
 
 def _check_not_under_a_file(path: Path) -> None:
-    """Refuse ``path`` when its nearest existing ancestor is a file (nothing could be made under it;
-    found before the command's work, not by the write at its end)."""
-    for parent in path.parents:
-        if parent.exists() or parent.is_symlink():
-            if not parent.is_dir():
-                raise OutputRefusedError(f"{path}: cannot be written: {parent} is a file, not a folder")
-            return
+    """Refuse ``path`` under a file (:func:`data_schema.layout.file_in_the_way`): found before the
+    command's work, not by the write at its end."""
+    blocker = file_in_the_way(path)
+    if blocker is not None:
+        raise OutputRefusedError(f"{path}: cannot be written: {blocker} is a file, not a folder")
 
 
 def check_output_file(path: str | Path, *, force: bool = False) -> None:

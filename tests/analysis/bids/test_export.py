@@ -19,7 +19,7 @@ import pytest
 
 from analysis.bids import EMG_RESOLUTION_MV, export_bids
 from analysis.bids.emg import physical_range_mv
-from analysis.errors import BidsExportError
+from analysis.errors import AnalysisError, BidsExportError
 from studyrunner.demo import run_demo_sessions
 from studyrunner.observer import RunObserver
 from studyrunner.session import RunOptions, start_session
@@ -225,7 +225,7 @@ def test_an_output_under_a_file_and_a_worker_count_below_one_are_refused(exporte
     with pytest.raises(BidsExportError, match=r"cannot write .*afile/x: .*afile is a file, not a folder"):
         export_bids(session.parents[2], tmp_path / "afile" / "x", include_simulated=True)
     for workers in (0, -1):
-        with pytest.raises(BidsExportError, match=f"workers must be a positive number of worker processes, got {workers}"):
+        with pytest.raises(AnalysisError, match=f"workers must be a positive number of worker processes, got {workers}"):
             export_bids(session.parents[2], tmp_path / "out", include_simulated=True, workers=workers)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
 
